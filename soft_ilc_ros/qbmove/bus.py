@@ -1,0 +1,401 @@
+"""Bus layer: several qbmove devices on one link, request/response matching, retries, counters.
+
+``QbmoveBus(transport, timeout=0.2, max_repeats=2)`` serialises transactions with the port's one
+lock (``transport.lock``), matches replies by device ID and command, retries ``max_repeats``
+times and keeps per-device :class:`DeviceCounters`.  Values are raw (ticks, mA);
+:class:`~soft_ilc_ros.qbmove.device.QbmoveDevice` converts units.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass
+
+from soft_ilc_ros.errors import ConfigError
+
+from . import commands as C
+from .codec import BROADCAST_ID, FrameParser, HEADER, encode_frame
+from .commands import Command, command_name
+from .errors import (DeviceRefusedError, QbmoveProtocolError, QbmoveTimeoutError,
+                     hexdump)
+from .units import ACTIVATION_LIMIT_INTERNAL, DEFAULT_RESOLUTION, ticks_to_internal
+
+
+@dataclass
+class DeviceCounters:
+    """Per-device statistics.
+
+    transactions: requests completed (replied, or sent for no-reply commands); retries: extra
+    attempts; timeouts: requests that failed after all attempts; lost_replies: attempts that saw no
+    valid reply in time; corrupted_replies: attempts during which corrupted bytes (bad checksum /
+    LEN / garbage) arrived; late_replies: stale frames discarded before a new request; refused.
+    """
+
+    transactions: int = 0
+    retries: int = 0
+    timeouts: int = 0
+    lost_replies: int = 0
+    corrupted_replies: int = 0
+    late_replies: int = 0
+    refused: int = 0
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+class QbmoveBus:
+    """Raw-valued access to every device on one transport.
+
+    Parameters
+    ----------
+    transport : Transport
+        Serial, CAN or fake transport (see :func:`~soft_ilc_ros.qbmove.transport.open_transport`).
+    timeout : float
+        Seconds to wait for one reply attempt (official API: 0.2).
+    max_repeats : int
+        Extra attempts after the first (official API: 2, i.e. 3 attempts).
+    quiet_time : float
+        Silence (s) that ends a raw / long reply (GET_INFO text, GET_PARAM_LIST table).
+    """
+
+    def __init__(self, transport, timeout: float = 0.2, max_repeats: int = 2, quiet_time: float = 0.03):
+        if not timeout > 0:
+            raise ConfigError(f'timeout: must be > 0 s, got {timeout!r}')
+        if int(max_repeats) < 0:
+            raise ConfigError(f'max_repeats: must be >= 0, got {max_repeats!r}')
+        if not quiet_time > 0:
+            raise ConfigError(f'quiet_time: must be > 0 s, got {quiet_time!r}')
+        self.transport = transport
+        self.timeout = float(timeout)
+        self.max_repeats = int(max_repeats)
+        self.quiet_time = float(quiet_time)
+        self.lock = transport.lock
+        self._parser = FrameParser()
+        self._counters: dict[int, DeviceCounters] = {}
+
+    # ------------------------------------------------------------------ plumbing
+    def counters(self, device_id: int) -> DeviceCounters:
+        """The (live) counters of ``device_id``."""
+        return self._counters.setdefault(int(device_id), DeviceCounters())
+
+    def close(self) -> None:
+        self.transport.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    @staticmethod
+    def _check_id(device_id: int, broadcast_ok: bool) -> int:
+        device_id = int(device_id)
+        lo = 0 if broadcast_ok else 1
+        if not lo <= device_id <= 255:
+            extra = '' if broadcast_ok else ' (broadcast ID 0 only for commands without a reply)'
+            raise ConfigError(f'device_id: must be in [{lo}, 255]{extra}, got {device_id}')
+        return device_id
+
+    def _drain(self, cnt: DeviceCounters) -> None:
+        """Consume frames that completed before this request (late replies of earlier attempts)."""
+        data = self.transport.read(0.0)
+        late = self._parser.feed(data) if data else []
+        cnt.late_replies += len(late)
+
+    def _send(self, device_id: int, cmd: int, payload: bytes = b'') -> None:
+        self.transport.write(encode_frame(device_id, cmd, payload))
+
+    def _expect(self, device_id, cmd, payload_len):
+        """Predicate and a description of the reply expected for (device_id, cmd)."""
+        if cmd in C.ACK_COMMANDS or payload_len == 'ack':
+            return (lambda f: f.device_id == device_id and f.cmd in (C.ACK_OK, C.ACK_ERROR) and not f.payload), \
+                'ACK frame'
+        if cmd == Command.PING:
+            return (lambda f: f.device_id == device_id and f.cmd == cmd and len(f.payload) in (0, 4)), \
+                'empty (or 4-byte serial) payload'
+        return (lambda f: f.device_id == device_id and f.cmd == cmd and len(f.payload) == payload_len), \
+            f'{payload_len}-byte payload'
+
+    def transact(self, device_id: int, cmd: int, payload: bytes = b'', reply_len=None, timeout=None):
+        """Send ``cmd`` and return the matching reply :class:`~.codec.Frame` (None for no-reply commands).
+
+        ``reply_len``: expected reply payload length, ``'ack'`` for an ACK frame, or None for the
+        command's default.  Retries ``max_repeats`` times; raises :class:`QbmoveTimeoutError`
+        (``from`` the last checksum / protocol error, or a TimeoutError) when all attempts fail.
+        """
+        cmd = int(cmd)
+        no_reply = cmd in C.NO_REPLY and reply_len is None
+        device_id = self._check_id(device_id, broadcast_ok=no_reply)
+        payload = bytes(payload)
+        timeout = self.timeout if timeout is None else float(timeout)
+        with self.lock:
+            cnt = self.counters(device_id)
+            if no_reply:
+                self._send(device_id, cmd, payload)
+                cnt.transactions += 1
+                return None
+            if reply_len is None:
+                if cmd not in C.REPLY_PAYLOAD_LEN and cmd not in C.ACK_COMMANDS:
+                    raise ConfigError(f'reply_len: required for {command_name(cmd)}, got None')
+                reply_len = C.REPLY_PAYLOAD_LEN.get(cmd, 'ack')
+            match, what = self._expect(device_id, cmd, reply_len)
+            self._drain(cnt)
+            cause: Exception | None = None
+            raw = b''
+            for attempt in range(self.max_repeats + 1):
+                if attempt:
+                    cnt.retries += 1
+                bad_before = self._parser.checksum_errors + self._parser.length_errors
+                garbage_before = self._parser.garbage_bytes
+                self._send(device_id, cmd, payload)
+                deadline = time.monotonic() + timeout
+                raw = b''
+                reply = None
+                while reply is None:
+                    remaining = deadline - time.monotonic()
+                    if remaining <= 0:
+                        break
+                    wait = min(remaining, 0.05)
+                    data = self.transport.read(wait)
+                    if data:
+                        raw += data
+                        frames = self._parser.feed(data)
+                    elif wait >= self.quiet_time and len(self._parser.pending) >= 4:
+                        frames = self._parser.resync()     # quiet line, stuck on a bogus LEN: rescan
+                    else:
+                        frames = []
+                    for f in frames:
+                        if reply is None and match(f):
+                            reply = f
+                        else:
+                            cnt.late_replies += 1
+                    if reply is None and (self._parser.checksum_errors + self._parser.length_errors
+                                          > bad_before):
+                        break   # the reply came corrupted: a single-master bus sends nothing else, retry now
+                corrupted = (self._parser.checksum_errors + self._parser.length_errors > bad_before
+                             or self._parser.garbage_bytes > garbage_before)
+                if corrupted:
+                    cnt.corrupted_replies += 1
+                if reply is not None:
+                    cnt.transactions += 1
+                    return reply
+                cnt.lost_replies += 1
+                cause = self._parser.last_error if corrupted and self._parser.last_error else \
+                    TimeoutError(f'no valid reply within {timeout:g} s')
+            cnt.timeouts += 1
+            attempts = self.max_repeats + 1
+            raise QbmoveTimeoutError(
+                f'device {device_id}: expected reply to {command_name(cmd)} with {what} within {timeout:g} s '
+                f'({attempts} attempt{"s" if attempts > 1 else ""}), got {len(raw)} bytes '
+                f'{hexdump(raw) if raw else "(nothing)"} on the last attempt') from cause
+
+    def _read_raw(self, device_id: int, what: str, timeout: float, min_bytes: int = 1) -> bytes:
+        """Collect bytes until the line is quiet for ``quiet_time`` (after >= min_bytes arrived)."""
+        data = bytearray()
+        deadline = time.monotonic() + timeout
+        while True:
+            now = time.monotonic()
+            if len(data) >= min_bytes:
+                chunk = self.transport.read(self.quiet_time)
+                if not chunk:
+                    return bytes(data)
+            else:
+                if now >= deadline:
+                    return bytes(data)
+                chunk = self.transport.read(min(deadline - now, 0.05))
+            data += chunk
+
+    def _raw_transaction(self, device_id, cmd, payload, parse, what, min_bytes, timeout=None):
+        """A request whose reply is not a normal frame (read until quiet); parse(bytes) -> value."""
+        device_id = self._check_id(device_id, broadcast_ok=False)
+        timeout = self.timeout if timeout is None else float(timeout)
+        with self.lock:
+            cnt = self.counters(device_id)
+            self._drain(cnt)
+            self._parser.reset()
+            cause = None
+            raw = b''
+            for attempt in range(self.max_repeats + 1):
+                if attempt:
+                    cnt.retries += 1
+                self._send(device_id, cmd, payload)
+                raw = self._read_raw(device_id, what, timeout, min_bytes)
+                try:
+                    value = parse(raw)
+                except QbmoveProtocolError as exc:
+                    cause = exc
+                    if raw:
+                        cnt.corrupted_replies += 1
+                    else:
+                        cnt.lost_replies += 1
+                    continue
+                cnt.transactions += 1
+                return value
+            cnt.timeouts += 1
+            raise QbmoveTimeoutError(
+                f'device {device_id}: expected {what} in reply to {command_name(cmd)} within {timeout:g} s '
+                f'({self.max_repeats + 1} attempts), got {len(raw)} bytes {hexdump(raw) if raw else "(nothing)"} '
+                f'on the last attempt: {cause}') from cause
+
+    # ------------------------------------------------------------------ commands
+    def ping(self, device_id: int) -> bytes:
+        """PING; returns the reply payload (empty on v6, 4-byte serial number on v7.1+)."""
+        return self.transact(device_id, Command.PING).payload
+
+    def is_alive(self, device_id: int, timeout: float = 0.05) -> bool:
+        """One PING attempt with a short timeout, no exception."""
+        saved = self.max_repeats
+        try:
+            self.max_repeats = 0
+            self.transact(device_id, Command.PING, timeout=timeout)
+            return True
+        except QbmoveTimeoutError:
+            return False
+        finally:
+            self.max_repeats = saved
+
+    def scan(self, ids=range(1, 128), timeout: float = 0.02) -> list[int]:
+        """IDs answering PING."""
+        return [i for i in ids if self.is_alive(i, timeout)]
+
+    def get_measurements(self, device_id: int) -> tuple[int, int, int]:
+        """(motor1, motor2, shaft) in communication ticks."""
+        f = self.transact(device_id, Command.GET_MEASUREMENTS)
+        return C.unpack_int16s(f.payload, 3, f'device {device_id}: GET_MEASUREMENTS reply')
+
+    def get_currents(self, device_id: int) -> tuple[int, int]:
+        """(motor1, motor2) currents in mA."""
+        f = self.transact(device_id, Command.GET_CURRENTS)
+        return C.unpack_int16s(f.payload, 2, f'device {device_id}: GET_CURRENTS reply')
+
+    def get_curr_and_meas(self, device_id: int) -> tuple[tuple[int, int], tuple[int, int, int]]:
+        """((i1, i2) mA, (m1, m2, shaft) ticks) in one frame.  Broken on firmware v6 (positions misplaced)."""
+        f = self.transact(device_id, Command.GET_CURR_AND_MEAS)
+        v = C.unpack_int16s(f.payload, 5, f'device {device_id}: GET_CURR_AND_MEAS reply')
+        return v[:2], v[2:]
+
+    def get_inputs(self, device_id: int) -> tuple[int, int]:
+        """Current motor references (ticks)."""
+        f = self.transact(device_id, Command.GET_INPUTS)
+        return C.unpack_int16s(f.payload, 2, f'device {device_id}: GET_INPUTS reply')
+
+    def _ack(self, device_id, cmd, payload=b'', timeout=None, reply_len=None) -> None:
+        f = self.transact(device_id, cmd, payload, timeout=timeout, reply_len=reply_len)
+        if f.cmd != C.ACK_OK:
+            self.counters(device_id).refused += 1
+            raise DeviceRefusedError(f'device {device_id}: expected ACK_OK (1) to {command_name(cmd)}, '
+                                     f'got ACK_ERROR ({f.cmd})')
+
+    def set_inputs(self, device_id: int, m1: int, m2: int, ack: bool = False) -> None:
+        """Motor references in ticks.  ``ack=True`` uses SET_INPUTS_ACK (firmware >= 6.2, retried);
+        plain SET_INPUTS has no reply and can be lost silently.  ``device_id`` 0 broadcasts (no ack)."""
+        payload = C.inputs_payload(m1, m2)
+        if ack:
+            self._ack(device_id, Command.SET_INPUTS_ACK, payload)
+        else:
+            self.transact(device_id, Command.SET_INPUTS, payload)
+
+    def set_pos_stiff(self, device_id: int, position: int, stiffness: int) -> None:
+        """SET_POS_STIFF: shaft position (ticks) and stiffness (-32768..32767, scaled by max stiffness)."""
+        self.transact(device_id, Command.SET_POS_STIFF, C.pos_stiff_payload(position, stiffness))
+
+    def get_activate(self, device_id: int) -> int:
+        """Raw activation byte (0x03 both motors on, 0x00 off)."""
+        return self.transact(device_id, Command.GET_ACTIVATE).payload[0]
+
+    def activate(self, device_id: int, on: bool = True, verify: bool = True, checks: int = 5,
+                 wait: float = 0.01, resolution: int = DEFAULT_RESOLUTION) -> None:
+        """Switch the motors on/off; with ``verify`` check GET_ACTIVATE up to ``checks`` times ``wait`` s apart.
+
+        Raises :class:`DeviceRefusedError` when the device stays in the other state; when turning on,
+        the message says whether an encoder reads beyond the firmware's +-26000 internal-tick limit.
+        """
+        self.transact(device_id, Command.ACTIVATE, C.activate_payload(on))
+        if not verify or device_id == BROADCAST_ID:
+            return
+        want = C.ACTIVATE_ON if on else C.ACTIVATE_OFF
+        state = None
+        for _ in range(max(1, int(checks))):
+            time.sleep(wait)
+            state = self.get_activate(device_id)
+            if (state == want) if on else (state & 0x03) == 0:
+                return
+        self.counters(device_id).refused += 1
+        reason = ''
+        if on:
+            try:
+                meas = self.get_measurements(device_id)
+            except QbmoveTimeoutError:
+                meas = None
+            if meas is not None:
+                internal = [ticks_to_internal(m, resolution) for m in meas]
+                beyond = [f'{name} {m} ticks = {i} internal' for name, m, i in
+                          zip(('motor 1', 'motor 2', 'shaft'), meas, internal) if abs(i) > ACTIVATION_LIMIT_INTERNAL]
+                if beyond:
+                    reason = (f'; the firmware refuses activation while an encoder reads beyond '
+                              f'+-{ACTIVATION_LIMIT_INTERNAL} internal ticks: {", ".join(beyond)} '
+                              f'(move the shaft/motors back by hand or re-zero with SET_ZEROS)')
+                else:
+                    reason = f'; encoders read {meas} ticks (within the activation limit)'
+        raise DeviceRefusedError(
+            f'device {device_id}: activation {"on" if on else "off"} refused: expected GET_ACTIVATE '
+            f'0x{want:02X} within {checks} checks {wait:g} s apart, got 0x{state:02X}{reason}')
+
+    def get_info(self, device_id: int, info_type: int = 0, timeout: float | None = None) -> str:
+        """GET_INFO: the v6 raw ASCII report (no frame), read until the line is quiet."""
+        def parse(raw: bytes) -> str:
+            if not raw:
+                raise QbmoveProtocolError('no bytes')
+            if raw[:2] == HEADER and len(raw) >= 6:     # v7 firmware may frame it
+                raw = raw[5:-1]
+            return raw.decode('ascii', 'replace')
+        return self._raw_transaction(device_id, Command.GET_INFO, C.info_payload(info_type), parse,
+                                     'the GET_INFO text', 1, timeout)
+
+    def get_device_info(self, device_id: int) -> C.DeviceInfo:
+        """GET_INFO parsed (max stiffness, limits, resolutions, firmware version)."""
+        return C.parse_info(self.get_info(device_id))
+
+    def get_param_list(self, device_id: int, timeout: float | None = None) -> C.ParamTable:
+        """GET_PARAM_LIST index 0: ``:: ID LEN`` + 1201-byte packet (LEN byte wrong by design: ignored)."""
+        def parse(raw: bytes) -> C.ParamTable:
+            start = raw.find(HEADER + bytes([device_id]))
+            if start < 0:
+                raise QbmoveProtocolError(f"expected header ':: {device_id:02X}'")
+            return C.ParamTable.from_packet(raw[start + 4:])
+        return self._raw_transaction(device_id, Command.GET_PARAM_LIST, C.param_list_payload(0), parse,
+                                     f'a {C.PARAM_PACKET_SIZE}-byte parameter packet',
+                                     4 + C.PARAM_PACKET_SIZE, timeout)
+
+    def _require_off(self, device_id: int, what: str) -> None:
+        state = self.get_activate(device_id)
+        if state & 0x03:
+            self.counters(device_id).refused += 1
+            raise DeviceRefusedError(
+                f'device {device_id}: {what} requires the motors off; GET_ACTIVATE reads 0x{state:02X} '
+                f'(expected 0x00) — call activate({device_id}, on=False) first')
+
+    def set_param(self, device_id: int, index: int, values) -> None:
+        """Set parameter ``index`` (1..13, see :data:`~.commands.PARAM_FIELDS`); motors must be off.
+        Not persistent until :meth:`store_params`."""
+        name = next((n for s, n, _, _ in C.PARAM_FIELDS if s == index), None)
+        value = C.encode_param_value(index, values)
+        self._require_off(device_id, f'setting parameter {index} ({name})')
+        self._ack(device_id, Command.GET_PARAM_LIST, C.param_list_payload(index, value), reply_len='ack')
+
+    def store_params(self, device_id: int, timeout: float = 1.0) -> None:
+        """STORE_PARAMS (EEPROM write, up to ~0.6 s); motors must be off."""
+        self._require_off(device_id, 'STORE_PARAMS')
+        self._ack(device_id, Command.STORE_PARAMS, timeout=timeout)
+
+    def set_zeros(self, device_id: int, offsets=(0, 0, 0)) -> None:
+        """SET_ZEROS with int16[3] offsets; motors must be off."""
+        self._require_off(device_id, 'SET_ZEROS')
+        self._ack(device_id, Command.SET_ZEROS, C.zeros_payload(offsets))
+
+    def set_watchdog(self, device_id: int, units_2cs: int) -> None:
+        """SET_WATCHDOG in units of 2 cs (0 = off, max 250 = 5 s)."""
+        self.transact(device_id, Command.SET_WATCHDOG, C.watchdog_payload(units_2cs))
+
+    def set_baudrate(self, device_id: int, baud: int) -> None:
+        """SET_BAUDRATE (2 000 000 or 460 800); reopen the port at the new rate afterwards."""
+        self.transact(device_id, Command.SET_BAUDRATE, C.baudrate_payload(baud))

@@ -1,0 +1,172 @@
+"""Frame codec and streaming parser of the qbmove serial protocol.
+
+Frame, both directions::
+
+    ':' ':' ID LEN CMD payload... CHK
+
+``LEN`` counts CMD + payload + CHK (firmware accepts 2..128); ``CHK`` is the XOR of CMD and every
+payload byte; multi-byte values are big-endian (see :mod:`.commands`).  :func:`encode_frame` and
+:func:`decode_frame` take and return ``bytes``; :class:`FrameParser` turns an arbitrary byte stream
+(garbage, split reads, back-to-back frames) into frames, resynchronising on the next ``::``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from soft_ilc_ros.errors import ConfigError
+
+from .errors import ChecksumError, QbmoveProtocolError, hexdump
+
+HEADER = b'::'
+MIN_LEN = 2
+MAX_LEN = 128
+MAX_PAYLOAD = MAX_LEN - 2
+BROADCAST_ID = 0
+
+
+def checksum(cmd: int, payload: bytes = b'') -> int:
+    """XOR of the command byte and every payload byte."""
+    chk = cmd & 0xFF
+    for b in payload:
+        chk ^= b
+    return chk
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One decoded frame: the device ID, the command byte and the payload (between CMD and CHK)."""
+
+    device_id: int
+    cmd: int
+    payload: bytes = b''
+
+    def encode(self) -> bytes:
+        return encode_frame(self.device_id, self.cmd, self.payload)
+
+
+def encode_frame(device_id: int, cmd: int, payload: bytes = b'') -> bytes:
+    """Frame bytes for ``device_id`` (0..255, 0 = broadcast), ``cmd`` and ``payload`` (0..126 bytes)."""
+    payload = bytes(payload)
+    if not 0 <= int(device_id) <= 255:
+        raise ConfigError(f'device_id: must be in [0, 255], got {device_id!r}')
+    if not 0 <= int(cmd) <= 255:
+        raise ConfigError(f'cmd: must be in [0, 255], got {cmd!r}')
+    if len(payload) > MAX_PAYLOAD:
+        raise ConfigError(f'payload: must be at most {MAX_PAYLOAD} bytes (LEN <= {MAX_LEN}), got {len(payload)}')
+    return HEADER + bytes([device_id, len(payload) + 2, cmd]) + payload + bytes([checksum(cmd, payload)])
+
+
+def decode_frame(data: bytes) -> Frame:
+    """Decode exactly one complete frame; raise QbmoveProtocolError / ChecksumError otherwise."""
+    data = bytes(data)
+    if len(data) < 6 or data[:2] != HEADER:
+        raise QbmoveProtocolError(f"expected a frame ':: ID LEN CMD [payload] CHK' (>= 6 bytes), "
+                                  f'got {len(data)} bytes {hexdump(data)}')
+    length = data[3]
+    if not MIN_LEN <= length <= MAX_LEN:
+        raise QbmoveProtocolError(f'expected LEN in [{MIN_LEN}, {MAX_LEN}], got {length} in {hexdump(data)}')
+    if len(data) != 4 + length:
+        raise QbmoveProtocolError(f'expected {4 + length} bytes for LEN {length}, got {len(data)} bytes '
+                                  f'{hexdump(data)}')
+    cmd, payload, chk = data[4], data[5:-1], data[-1]
+    expected = checksum(cmd, payload)
+    if chk != expected:
+        raise ChecksumError(f'expected checksum 0x{expected:02X}, got 0x{chk:02X} in {hexdump(data)}')
+    return Frame(data[2], cmd, payload)
+
+
+class FrameParser:
+    """Incremental parser: :meth:`feed` bytes as they arrive, get complete valid frames back.
+
+    Never discards a valid frame: on garbage, a bad LEN or a bad checksum it skips exactly one byte
+    and searches for the next ``::``.  Counters: ``garbage_bytes`` (bytes skipped),
+    ``checksum_errors``, ``length_errors`` and ``frames``.  ``last_error`` holds the most recent
+    :class:`ChecksumError` / :class:`QbmoveProtocolError` instance (or None).
+    """
+
+    def __init__(self):
+        self._buf = bytearray()
+        self.frames = 0
+        self.garbage_bytes = 0
+        self.checksum_errors = 0
+        self.length_errors = 0
+        self.last_error: Exception | None = None
+
+    @property
+    def pending(self) -> bytes:
+        """Bytes buffered but not yet part of a complete frame."""
+        return bytes(self._buf)
+
+    def take_pending(self) -> bytes:
+        """Remove and return the buffered bytes (for raw replies such as the v6 GET_INFO text)."""
+        data = bytes(self._buf)
+        self._buf.clear()
+        return data
+
+    def reset(self) -> None:
+        self._buf.clear()
+
+    def resync(self) -> list[Frame]:
+        """Give up on the incomplete frame at the head of the buffer (call when the line is quiet).
+
+        A corrupted LEN can make the parser wait for bytes that never come while real frames sit
+        behind it in the buffer; dropping the first byte and rescanning recovers them.
+        """
+        if not self._buf:
+            return []
+        self.garbage_bytes += 1
+        del self._buf[:1]
+        return self.feed(b'')
+
+    def flush(self) -> list[Frame]:
+        """At end of stream: resynchronise until the buffer is empty; return every frame recovered."""
+        out = []
+        while self._buf:
+            before = len(self._buf)
+            out += self.resync() if self._buf[:2] == HEADER else self.feed(b'')
+            if len(self._buf) == before:
+                self.garbage_bytes += len(self._buf)
+                self._buf.clear()
+        return out
+
+    def feed(self, data: bytes) -> list[Frame]:
+        """Append ``data`` and return every frame completed by it, in order."""
+        self._buf += data
+        out = []
+        buf = self._buf
+        while True:
+            start = buf.find(HEADER)
+            if start < 0:
+                # keep a trailing ':' that may begin the next header
+                keep = 1 if buf[-1:] == b':' else 0
+                self.garbage_bytes += len(buf) - keep
+                del buf[:len(buf) - keep]
+                break
+            if start:
+                self.garbage_bytes += start
+                del buf[:start]
+            if len(buf) < 4:
+                break
+            length = buf[3]
+            if not MIN_LEN <= length <= MAX_LEN:
+                self.length_errors += 1
+                self.last_error = QbmoveProtocolError(
+                    f'expected LEN in [{MIN_LEN}, {MAX_LEN}], got {length} in {hexdump(buf[:4])}')
+                self.garbage_bytes += 1
+                del buf[:1]
+                continue
+            if len(buf) < 4 + length:
+                break
+            cmd, payload, chk = buf[4], bytes(buf[5:3 + length]), buf[3 + length]
+            expected = checksum(cmd, payload)
+            if chk != expected:
+                self.checksum_errors += 1
+                self.last_error = ChecksumError(
+                    f'expected checksum 0x{expected:02X}, got 0x{chk:02X} in {hexdump(buf[:4 + length])}')
+                self.garbage_bytes += 1
+                del buf[:1]
+                continue
+            out.append(Frame(buf[2], cmd, payload))
+            self.frames += 1
+            del buf[:4 + length]
+        return out

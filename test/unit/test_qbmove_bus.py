@@ -1,0 +1,248 @@
+"""Bus / device layer against scripted devices: matching, retries, error messages, units, clamp, velocity."""
+import math
+import struct
+import threading
+
+import numpy as np
+import pytest
+
+from soft_ilc_ros.errors import ConfigError, SoftIlcError
+from soft_ilc_ros.qbmove import commands as C
+from soft_ilc_ros.qbmove.bus import QbmoveBus
+from soft_ilc_ros.qbmove.codec import FrameParser, encode_frame
+from soft_ilc_ros.qbmove.device import QbmoveDevice
+from soft_ilc_ros.qbmove.emulator import FirstOrderPlant, QbmoveEmulator
+from soft_ilc_ros.qbmove.errors import (ChecksumError, DeviceRefusedError, QbmoveConnectionError, QbmoveError,
+                                        QbmoveProtocolError, QbmoveTimeoutError)
+from soft_ilc_ros.qbmove.transport import SerialTransport, fake_pair, open_transport
+from soft_ilc_ros.qbmove.units import (VelocityEstimator, clamp_command, rad_per_tick, rad_to_ticks,
+                                       ticks_to_rad)
+
+
+class Scripted:
+    """A device end that answers each request with the next scripted reply bytes (or b'' = silence)."""
+
+    def __init__(self, replies):
+        self.host, self.dev = fake_pair()
+        self.replies = list(replies)
+        self.requests = []
+        self._parser = FrameParser()
+        self._stop = False
+        self._t = threading.Thread(target=self._run, daemon=True)
+        self._t.start()
+
+    def _run(self):
+        while not self._stop:
+            try:
+                data = self.dev.read(0.01)
+            except QbmoveConnectionError:
+                return
+            for f in self._parser.feed(data):
+                self.requests.append(f)
+                if f.cmd in C.NO_REPLY:
+                    continue
+                out = self.replies.pop(0) if self.replies else b''
+                if out:
+                    self.dev.write(out)
+
+    def close(self):
+        self._stop = True
+        self.host.close()
+
+
+MEAS = struct.pack('>hhh', 100, -200, 50)
+
+
+def test_hierarchy():
+    assert issubclass(QbmoveError, SoftIlcError)
+    assert issubclass(QbmoveConnectionError, ConnectionError)
+    assert issubclass(QbmoveTimeoutError, TimeoutError)
+    assert issubclass(ChecksumError, QbmoveProtocolError)
+    assert issubclass(DeviceRefusedError, QbmoveError)
+
+
+def test_timeout_message_says_expected_and_got():
+    s = Scripted([b'::\x02'] * 3)
+    bus = QbmoveBus(s.host, timeout=0.05, max_repeats=2)
+    try:
+        with pytest.raises(QbmoveTimeoutError) as ei:
+            bus.get_measurements(2)
+        msg = str(ei.value)
+        assert msg.startswith('device 2: expected reply to GET_MEASUREMENTS (132) with 6-byte payload within '
+                              '0.05 s (3 attempts), got 3 bytes 3A 3A 02')
+        assert isinstance(ei.value.__cause__, TimeoutError)
+        c = bus.counters(2)
+        assert (c.timeouts, c.retries, c.lost_replies, c.transactions) == (1, 2, 3, 0)
+    finally:
+        s.close()
+
+
+def test_checksum_error_is_retried_and_is_the_cause_when_all_fail():
+    good = encode_frame(1, C.Command.GET_MEASUREMENTS, MEAS)
+    bad = good[:-1] + bytes([good[-1] ^ 0xFF])
+    s = Scripted([bad, good])
+    bus = QbmoveBus(s.host, timeout=0.05, max_repeats=2)
+    try:
+        assert bus.get_measurements(1) == (100, -200, 50)
+        c = bus.counters(1)
+        assert (c.retries, c.corrupted_replies, c.lost_replies, c.transactions) == (1, 1, 1, 1)
+        s.replies = [bad, bad]
+        bus.max_repeats = 1
+        with pytest.raises(QbmoveTimeoutError) as ei:
+            bus.get_measurements(1)
+        assert isinstance(ei.value.__cause__, ChecksumError)
+    finally:
+        s.close()
+
+
+def test_reply_after_garbage_and_other_frames_is_matched():
+    good = encode_frame(1, C.Command.GET_MEASUREMENTS, MEAS)
+    noise = b'\xff\x00:' + encode_frame(2, C.Command.GET_MEASUREMENTS, MEAS) + encode_frame(1, 0)
+    s = Scripted([noise + good[:5], ])
+    bus = QbmoveBus(s.host, timeout=0.2)
+    try:
+        threading.Timer(0.02, lambda: s.dev.write(good[5:])).start()     # reply split across reads
+        assert bus.get_measurements(1) == (100, -200, 50)
+        assert bus.counters(1).late_replies == 2                           # frames of device 2 / other cmd
+    finally:
+        s.close()
+
+
+def test_nack_is_device_refused():
+    s = Scripted([encode_frame(1, C.ACK_ERROR)])
+    bus = QbmoveBus(s.host, timeout=0.1)
+    try:
+        with pytest.raises(DeviceRefusedError, match=r'expected ACK_OK \(1\) to SET_INPUTS_ACK \(147\), got ACK_ERROR'):
+            bus.set_inputs(1, 1, 2, ack=True)
+    finally:
+        s.close()
+
+
+def test_frames_sent_are_byte_exact():
+    s = Scripted([encode_frame(1, C.Command.GET_ACTIVATE, b'\x03')])
+    bus = QbmoveBus(s.host, timeout=0.1)
+    try:
+        bus.set_inputs(1, 1000, -1000)
+        bus.activate(1, on=True, verify=False)
+        assert bus.get_activate(1) == 3
+        assert [f.encode().hex(' ').upper() for f in s.requests] == [
+            '3A 3A 01 06 82 03 E8 FC 18 8D', '3A 3A 01 03 80 03 83', '3A 3A 01 02 81 81']
+    finally:
+        s.close()
+
+
+def test_broadcast_only_for_commands_without_reply():
+    s = Scripted([])
+    bus = QbmoveBus(s.host)
+    try:
+        with pytest.raises(ConfigError, match='broadcast ID 0 only for commands without a reply'):
+            bus.get_measurements(0)
+        bus.activate(0, on=False)
+    finally:
+        s.close()
+
+
+def test_bad_arguments():
+    host, _ = fake_pair()
+    with pytest.raises(ConfigError, match='timeout'):
+        QbmoveBus(host, timeout=0)
+    with pytest.raises(ConfigError, match='max_repeats'):
+        QbmoveBus(host, max_repeats=-1)
+    with pytest.raises(ConfigError, match='kind'):
+        open_transport('usb')
+    with pytest.raises(QbmoveConnectionError, match='cannot open serial port'):
+        open_transport('serial', port='/dev/does-not-exist-qbmove')
+
+
+def test_serial_loop_url_transport():
+    t = SerialTransport('loop://', 2_000_000)
+    bus = QbmoveBus(t, timeout=0.1)
+    assert bus.ping(1) == b''           # loop:// echoes the request, which has the shape of the ping reply
+    assert t.low_latency == 'not a tty'
+    bus.close()
+
+
+def test_one_lock_per_port_many_threads_no_mixups():
+    emu = QbmoveEmulator(ids=(1, 2, 3), plant=FirstOrderPlant(3))
+    for i in (1, 2, 3):
+        emu.place(i, 0.01 * i, -0.01 * i)
+    t = open_transport('fake', emulator=emu)
+    buses = [QbmoveBus(t), QbmoveBus(t)]           # two buses on one port share its lock
+    assert buses[0].lock is buses[1].lock is t.lock
+    errors = []
+
+    def worker(k):
+        try:
+            for _ in range(30):
+                i = 1 + k % 3
+                assert buses[k % 2].get_measurements(i)[0] == rad_to_ticks(0.01 * i)
+        except Exception as exc:  # noqa: BLE001
+            errors.append(exc)
+    threads = [threading.Thread(target=worker, args=(k,)) for k in range(6)]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    t.close()
+    assert errors == []
+
+
+def test_units():
+    assert rad_per_tick(1) == pytest.approx(math.pi / 16384)
+    assert ticks_to_rad(15000) == pytest.approx(2.876, abs=1e-3)
+    assert ticks_to_rad(3000) == pytest.approx(0.575, abs=1e-3)
+    assert ticks_to_rad(16384, 2) == pytest.approx(2 * math.pi)     # 65536 internal >> 2 = one turn
+    assert rad_to_ticks(math.pi / 16384 * 1000.4) == 1000
+    assert rad_to_ticks(100.0) == 32767
+    np.testing.assert_allclose(ticks_to_rad(np.array([1, -2])), np.array([1, -2]) * math.pi / 16384)
+
+
+def test_clamp_stiffness_and_limits():
+    lim = ((-1.0, 1.0), (-1.0, 1.0))
+    assert clamp_command(0.0, 0.9, 0.5, lim) == (0.0, 0.5)        # |theta1 - theta2|/2 <= d_max
+    r, d = clamp_command(0.9, 0.3, 0.5, lim)                      # theta1 = r + d <= 1
+    assert (r, d) == pytest.approx((0.7, 0.3))
+    r, d = clamp_command(-5.0, 0.2, 0.5, lim)
+    assert r - d == pytest.approx(-1.0) and d == 0.2
+    r, d = clamp_command(0.0, 0.4, 0.5, ((-0.3, 0.3), (-0.3, 0.3)))   # too narrow: d shrinks
+    assert d == pytest.approx(0.3) and r == pytest.approx(0.0)
+
+
+def test_velocity_estimator_official_smoothing():
+    v = VelocityEstimator(1)
+    assert v.a == 0.2
+    v.update([0.0], 0.0)
+    assert v.update([0.1], 0.1)[0] == pytest.approx(0.2 * 1.0)
+    assert v.update([0.2], 0.2)[0] == pytest.approx(0.8 * 0.2 + 0.2 * 1.0)
+    with pytest.raises(ConfigError, match='velocity_smoothing'):
+        VelocityEstimator(1, 0.0)
+
+
+def test_device_command_clamps_and_converts():
+    clock = [0.0]
+    emu = QbmoveEmulator(ids=(1,), plant=FirstOrderPlant(1))
+    t = open_transport('fake', emulator=emu)
+    bus = QbmoveBus(t)
+    dev = QbmoveDevice(bus, 1, clock=lambda: clock[0])
+    try:
+        assert dev.resolution == (1, 1, 1)
+        assert dev.d_max == pytest.approx(3000 * math.pi / 16384)
+        assert dev.limits[0][1] == pytest.approx(15000 * math.pi / 16384)
+        bus.activate(1)
+        r, d = dev.command(0.2, 1.0)                 # d clamped to d_max
+        assert d == pytest.approx(dev.d_max)
+        assert dev.last_command_ticks == (rad_to_ticks(0.2 + d), rad_to_ticks(0.2 - d))
+        r, d = dev.command(10.0, 0.1)                # r clamped so theta1 stays inside the limit
+        assert r + d == pytest.approx(dev.limits[0][1])
+        with pytest.raises(ConfigError, match='finite'):
+            dev.command(float('nan'), 0.0)
+        emu.place(1, 0.0, 0.0, q=0.0)
+        dev.read_state()
+        emu.place(1, 0.0, 0.0, q=0.1)
+        clock[0] = 0.01
+        dev.read_state()
+        assert dev.velocities[0] == pytest.approx(0.2 * rad_to_ticks(0.1) * rad_per_tick(1) / 0.01, rel=0.05)
+        c = dev.counters
+        assert c.transactions >= 6 and c.timeouts == 0
+    finally:
+        t.close()

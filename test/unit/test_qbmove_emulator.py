@@ -1,0 +1,317 @@
+"""Bus layer against the firmware emulator over a real pty, python-can's virtual bus and the in-memory fake."""
+import itertools
+import math
+import os
+import subprocess
+import sys
+import time
+
+import pytest
+
+from soft_ilc_ros.qbmove import commands as C
+from soft_ilc_ros.qbmove.bus import QbmoveBus
+from soft_ilc_ros.qbmove.can_transport import CanTransport
+from soft_ilc_ros.qbmove.codec import encode_frame
+from soft_ilc_ros.qbmove.device import QbmoveDevice
+from soft_ilc_ros.qbmove.emulator import Faults, FirstOrderPlant, QbmoveEmulator, SimRobotPlant
+from soft_ilc_ros.qbmove.errors import DeviceRefusedError, QbmoveTimeoutError
+from soft_ilc_ros.qbmove.transport import SerialTransport, open_transport
+from soft_ilc_ros.qbmove.units import rad_per_tick, ticks_to_rad
+
+_channels = itertools.count()
+
+
+class ManualClock:
+    def __init__(self):
+        self.t = 100.0
+
+    def __call__(self):
+        return self.t
+
+    def advance(self, dt):
+        self.t += dt
+
+
+def connect(kind, emu):
+    """Host transport of `kind` connected to a running server of `emu`; returns (transport, cleanup)."""
+    if kind == 'pty':
+        server = emu.serve_pty()
+        t = SerialTransport(server.slave_path, 2_000_000)
+        return t, lambda: (t.close(), server.stop())
+    if kind == 'can':
+        channel = f'qbmove-test-{os.getpid()}-{next(_channels)}'
+        server = emu.serve_can(interface='virtual', channel=channel)
+        t = CanTransport(interface='virtual', channel=channel)
+        return t, lambda: (t.close(), server.stop())
+    t = open_transport('fake', emulator=emu)
+    return t, t.close
+
+
+@pytest.fixture(params=['pty', 'can', 'fake'])
+def rig(request):
+    """(bus, emulator, clock) with devices 1, 2, 3 on a first-order plant and a manual clock."""
+    clock = ManualClock()
+    emu = QbmoveEmulator(ids=(1, 2, 3), plant=FirstOrderPlant(3, tau=0.01), clock=clock, chunk_gap=0.001)
+    t, cleanup = connect(request.param, emu)
+    bus = QbmoveBus(t, timeout=0.2, max_repeats=2)
+    yield bus, emu, clock
+    cleanup()
+
+
+def test_ping_every_device_and_unknown_id_times_out(rig):
+    bus, emu, _ = rig
+    for i in (1, 2, 3):
+        assert bus.ping(i) == b''
+    bus.timeout, bus.max_repeats = 0.05, 1
+    with pytest.raises(QbmoveTimeoutError, match=r'device 9: expected reply to PING \(0\)'):
+        bus.ping(9)
+    assert bus.counters(9).timeouts == 1 and bus.counters(9).retries == 1
+    assert bus.scan(range(1, 6), timeout=0.05) == [1, 2, 3]
+
+
+def test_activate_verified_and_set_inputs_reach_the_motors(rig):
+    bus, emu, clock = rig
+    bus.activate(2, on=True)
+    assert bus.get_activate(2) == 0x03 and emu.device(2).active
+    assert not emu.device(1).active
+    r, d = 0.3, 0.1
+    dev = QbmoveDevice(bus, 2)
+    dev.command(r, d)
+    bus.get_inputs(2)                      # a round trip, so the no-reply SET_INPUTS has been processed
+    m1, m2 = emu.device(2).inputs
+    assert (m1, m2) == (round((r + d) / rad_per_tick(1)), round((r - d) / rad_per_tick(1)))
+    assert bus.get_inputs(2) == (m1, m2)
+    clock.advance(1.0)                     # the plant settles (tau 10 ms)
+    st = dev.read_state()
+    assert st.theta1 == pytest.approx(r + d, abs=2 * rad_per_tick(1))
+    assert st.theta2 == pytest.approx(r - d, abs=2 * rad_per_tick(1))
+    assert st.q == pytest.approx(r, abs=2 * rad_per_tick(1))
+    bus.activate(2, on=False)
+    assert bus.get_activate(2) == 0
+
+
+def test_measurements_in_rad_equal_emulator_state(rig):
+    bus, emu, clock = rig
+    emu.place(1, 0.5, -0.25, q=0.1)
+    emu.place(3, -1.0, 1.2, q=-0.7)
+    for i in (1, 3):
+        dev = QbmoveDevice(bus, i)
+        state = dev.read_state()
+        true = emu.true_state(i)
+        for got, want in ((state.theta1, true.theta1), (state.theta2, true.theta2), (state.q, true.q)):
+            assert got == pytest.approx(want, abs=rad_per_tick(1))
+        assert bus.get_measurements(i) == emu.device(i).last_measurement
+        assert tuple(ticks_to_rad(m) for m in emu.device(i).last_measurement) == \
+            pytest.approx((true.theta1, true.theta2, true.q), abs=rad_per_tick(1))
+
+
+def test_param_list_and_info_parsed(rig):
+    bus, emu, _ = rig
+    emu.device(3).params.position_limits = (-12000, 12500, -11000, 11500)
+    emu.device(3).params.resolutions = (2, 2, 1)
+    emu.device(3).max_stiffness = 2500
+    table = bus.get_param_list(3)
+    assert table.id == 3 and table.resolutions == (2, 2, 1)
+    assert table.position_limits == (-12000, 12500, -11000, 11500)
+    text = bus.get_info(3)
+    assert 'Firmware version: QBMMP v6.2.0.' in text
+    dev = QbmoveDevice(bus, 3)
+    dev.configure()
+    assert dev.resolution == (2, 2, 1)
+    assert dev.d_max == pytest.approx(2500 * math.pi / 2 ** 13)
+    assert dev.limits[0] == pytest.approx((-12000 * math.pi / 2 ** 13, 12500 * math.pi / 2 ** 13))
+    assert dev.info.firmware == 'QBMMP v6.2.0' and dev.info.position_limits[1] == (-11000, 11500)
+    assert bus.ping(3) == b''              # the long replies leave the line clean
+
+
+def test_activation_refused_beyond_26000_internal_ticks(rig):
+    bus, emu, _ = rig
+    emu.place(1, 27000 * 2 * math.pi / 65536, 0.0)     # motor 1 at 27000 internal ticks
+    with pytest.raises(DeviceRefusedError, match=r'beyond \+-26000 internal ticks: motor 1 13500 ticks = 27000'):
+        bus.activate(1, on=True, checks=2, wait=0.001)
+    assert not emu.device(1).active and emu.device(1).refused_activations == 1
+    assert bus.counters(1).refused == 1
+
+
+def test_parameter_change_refused_while_active(rig):
+    bus, emu, _ = rig
+    bus.activate(1)
+    with pytest.raises(DeviceRefusedError, match='requires the motors off; GET_ACTIVATE reads 0x03'):
+        bus.set_param(1, 11, (-1000, 1000, -1000, 1000))
+    bus.activate(1, on=False)
+    bus.set_param(1, 11, (-1000, 1000, -1000, 1000))
+    bus.store_params(1)
+    assert bus.get_param_list(1).position_limits == (-1000, 1000, -1000, 1000)
+    bus.activate(1)
+    bus.set_inputs(1, 5000, -5000, ack=True)           # clamped by the firmware's limits
+    assert bus.get_inputs(1) == (1000, -1000)
+
+
+def test_set_inputs_ack_and_broadcast(rig):
+    bus, emu, _ = rig
+    for i in (1, 2, 3):
+        bus.activate(i)
+    bus.set_inputs(0, 700, 100)                         # broadcast, no reply
+    bus.set_inputs(1, 300, -300, ack=True)
+    assert emu.device(1).inputs == (300, -300)
+    assert emu.device(2).inputs == (700, 100) and emu.device(3).inputs == (700, 100)
+
+
+def test_broken_curr_and_meas_and_default_path(rig):
+    bus, emu, _ = rig
+    emu.place(2, 0.2, -0.1, q=0.05)
+    meas = bus.get_measurements(2)
+    _, misplaced = bus.get_curr_and_meas(2)
+    assert misplaced != meas and sorted(misplaced) == sorted(meas)     # positions misplaced (v6)
+    dev = QbmoveDevice(bus, 2)                                         # default: MEAS + CURRENTS
+    assert dev.read_state().theta1 == pytest.approx(ticks_to_rad(meas[0]))
+
+
+def test_watchdog_holds_current_position(rig):
+    bus, emu, clock = rig
+    bus.activate(1)
+    bus.set_watchdog(1, 1)                          # 20 ms (plant tau 10 ms: motors not there yet)
+    bus.set_inputs(1, 4000, 2000)
+    bus.get_inputs(1)
+    clock.advance(0.005)                            # motors on their way (tau 10 ms) ...
+    emu.tick()
+    clock.advance(0.2)                              # ... then silence beyond the watchdog time
+    emu.tick()
+    held = emu.device(1).inputs
+    assert held != (4000, 2000)
+    assert held == pytest.approx(emu.measurement_ticks(1)[:2], abs=1)
+    assert 3000 < held[0] < 3900
+    assert emu.device(1).active
+    clock.advance(0.5)
+    emu.tick()
+    assert emu.measurement_ticks(1)[:2] == pytest.approx(held, abs=1)   # holds there
+
+
+def test_watchdog_off_action_switches_motors_off():
+    clock = ManualClock()
+    emu = QbmoveEmulator(ids=(1,), plant=FirstOrderPlant(1), clock=clock, watchdog_action='off')
+    t = open_transport('fake', emulator=emu)
+    bus = QbmoveBus(t)
+    try:
+        bus.activate(1)
+        bus.set_watchdog(1, 10)
+        clock.advance(0.1)
+        assert bus.get_activate(1) == 3              # any frame feeds the watchdog
+        clock.advance(0.25)
+        emu.tick()
+        assert bus.get_activate(1) == 0
+    finally:
+        t.close()
+
+
+def test_faults_dropped_and_corrupted_replies_are_retried(rig):
+    bus, emu, _ = rig
+    emu.faults = Faults(drop_prob=0.05, corrupt_prob=0.01)
+    bus.timeout, bus.max_repeats = 0.03, 5
+    n = 150
+    for k in range(n):
+        assert len(bus.get_measurements(1 + k % 3)) == 3
+    c = [bus.counters(i) for i in (1, 2, 3)]
+    dropped = sum(emu.device(i).replies_dropped for i in (1, 2, 3))
+    assert sum(x.transactions for x in c) == n
+    assert sum(x.timeouts for x in c) == 0
+    assert sum(x.lost_replies for x in c) >= dropped > 0
+    assert sum(x.corrupted_replies for x in c) > 0
+    assert sum(x.retries for x in c) == sum(x.lost_replies for x in c)
+
+
+def test_device_vanishes_then_returns(rig):
+    bus, emu, _ = rig
+    bus.timeout, bus.max_repeats = 0.03, 1
+    assert bus.ping(2) == b''
+    emu.vanish(2)
+    with pytest.raises(QbmoveTimeoutError, match=r'device 2: expected reply to GET_MEASUREMENTS \(132\) with '
+                                                 r'6-byte payload within 0.03 s'):
+        bus.get_measurements(2)
+    assert bus.ping(1) == b''                       # the others keep working
+    emu.restore(2)
+    assert len(bus.get_measurements(2)) == 3
+    assert bus.counters(2).timeouts == 1
+
+
+def test_vanish_by_schedule():
+    clock = ManualClock()
+    emu = QbmoveEmulator(ids=(1,), plant=FirstOrderPlant(1), clock=clock,
+                         faults=Faults(schedule=[(1, 1.0, 2.0)]))
+    t = open_transport('fake', emulator=emu)
+    bus = QbmoveBus(t, timeout=0.03, max_repeats=0)
+    try:
+        bus.ping(1)
+        clock.advance(1.5)
+        with pytest.raises(QbmoveTimeoutError):
+            bus.ping(1)
+        clock.advance(1.0)
+        assert bus.ping(1) == b''
+    finally:
+        t.close()
+
+
+def test_delayed_reply_is_a_timeout_then_discarded_as_late():
+    emu = QbmoveEmulator(ids=(1,), plant=FirstOrderPlant(1), faults=Faults(delay_prob=1.0, delay=0.08))
+    t = open_transport('fake', emulator=emu)
+    bus = QbmoveBus(t, timeout=0.03, max_repeats=0)
+    try:
+        with pytest.raises(QbmoveTimeoutError):
+            bus.get_measurements(1)
+        emu.faults.delay_prob = 0.0
+        time.sleep(0.1)
+        assert bus.ping(1) == b''
+        assert bus.counters(1).late_replies == 1
+    finally:
+        t.close()
+
+
+def test_firmware_ignores_bad_frames_and_answers_with_own_id():
+    emu = QbmoveEmulator(ids=(4, 5), plant=FirstOrderPlant(2))
+    out = emu.handle(b'\x00garbage' + encode_frame(5, 0)[:-1] + b'\x01' + encode_frame(4, 0))
+    assert [r[1] for r in out] == [encode_frame(4, 0)]
+    out = emu.handle(encode_frame(5, C.Command.GET_PARAM_LIST, C.param_list_payload(0)))
+    raw = b''.join(r[1] for r in out)
+    assert raw[:4] == bytes([0x3A, 0x3A, 5, 177]) and len(raw) == 4 + 1201
+
+
+def test_sim_robot_plant_backs_the_emulator():
+    pytest.importorskip('soft_ilc_ros.sim.robot')
+    from soft_ilc_ros.sim.robot import RobotConfig, SimulatedRobot
+    clock = ManualClock()
+    plant = SimRobotPlant(SimulatedRobot(RobotConfig(n_joints=2)))
+    emu = QbmoveEmulator(ids=(1, 2), plant=plant, clock=clock)
+    t = open_transport('fake', emulator=emu)
+    bus = QbmoveBus(t)
+    try:
+        dev = QbmoveDevice(bus, 2)
+        bus.activate(2)
+        dev.command(0.4, 0.2)
+        bus.get_inputs(2)
+        clock.advance(3.0)                               # physical response: the link follows r
+        st = dev.read_state()
+        assert st.theta1 == pytest.approx(0.6, abs=0.002) and st.theta2 == pytest.approx(0.2, abs=0.002)
+        assert st.q == pytest.approx(0.4, abs=0.05)
+        assert QbmoveDevice(bus, 1).read_state().q == pytest.approx(0.0, abs=0.05)
+    finally:
+        t.close()
+
+
+def test_emulator_console_script_serves_a_pty(tmp_path):
+    link = tmp_path / 'qbmove_pty'
+    proc = subprocess.Popen([sys.executable, '-m', 'soft_ilc_ros.qbmove.emulator', '--ids', '1', '2',
+                             '--link', str(link), '--plant', 'first-order'],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = proc.stdout.readline()
+        assert 'serving on' in line and link.is_symlink()
+        bus = QbmoveBus(open_transport('serial', port=str(link)))
+        assert bus.ping(2) == b''
+        bus.activate(1)
+        assert bus.get_activate(1) == 3
+        bus.close()
+    finally:
+        proc.terminate()
+        proc.wait(5)
+    assert proc.returncode == 0
+    assert not link.exists()

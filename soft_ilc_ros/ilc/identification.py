@@ -1,0 +1,245 @@
+"""Joint identification: inertia I and damping beta from a step response of r, Delta from the holding torque.
+
+The paper (Sec. IV) estimates ``beta_i`` and ``I_i`` "through step response in the first phase of each
+experiment" and ``Delta_i`` "as the torque needed to arrange the robot in the initial condition".
+
+Model of one joint (paper (4) without coupling):  ``I q'' + beta q' + tau(q - r, d) + Delta = 0``.
+
+Starting at rest at ``t0`` (``q'(t0) = 0``), integrating twice removes every derivative of the measured,
+quantized position:
+
+``I (q(t) - q(t0)) + beta int_t0^t (q - q(t0)) ds = -int_t0^t int_t0^s (tau(q - r, d) + Delta) du ds``,
+
+which is *linear* in ``(I, beta)`` (the fit starts one sample after the step, with the velocity reached
+there, times ``I``, as a third unknown, so that an ideal jump of ``r`` is not smeared by the quadrature) and uses the nonlinear spring model exactly (``sigma`` at the operating
+point is implied).  ``Delta = -tau(q(t0) - r(t0), d)`` comes from the rest before the step (holding torque).
+Least squares over the samples gives ``I`` and ``beta``; the equivalent linear figures
+``omega_n = sqrt(sigma / I)`` and ``zeta = beta / (2 sqrt(sigma I))`` are reported with ``sigma`` at the
+final deflection.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.integrate import cumulative_trapezoid
+
+from soft_ilc_ros.errors import ConfigError, StateError
+from soft_ilc_ros.model.spring import ElasticTransmission
+
+__all__ = ['StepIdentification', 'identify_step_response', 'holding_torque_delta', 'run_step_identification',
+           'StepExperiment']
+
+
+@dataclass(frozen=True)
+class StepIdentification:
+    """Result of :func:`identify_step_response` for one joint.
+
+    Attributes
+    ----------
+    inertia : float
+        ``I`` (kg m^2).
+    damping : float
+        ``beta`` (N m s/rad).
+    load_torque : float
+        ``Delta`` (N m) used (holding torque before the step).
+    torque_offset : float
+        Constant torque the fit added to ``Delta`` after the step (N m): absorbs encoder quantization of
+        ``q - r`` and unmodelled slowly varying loads (friction, gravity stiffness).
+    sigma : float
+        Spring stiffness at the final operating point (N m/rad).
+    omega_n, zeta : float
+        Equivalent natural frequency (rad/s) and damping ratio.
+    residual_rms : float
+        RMS residual of the integrated equation relative to the RMS of its right-hand side.
+    """
+
+    inertia: float
+    damping: float
+    load_torque: float
+    torque_offset: float
+    sigma: float
+    omega_n: float
+    zeta: float
+    residual_rms: float
+
+
+def holding_torque_delta(tau_at_rest) -> float:
+    """``Delta = -mean(tau)`` from elastic torques measured at rest (the torque holding the pose), N m."""
+    tau = np.asarray(tau_at_rest, dtype=float).reshape(-1)
+    if tau.size == 0 or not np.all(np.isfinite(tau)):
+        raise ConfigError(f'tau_at_rest: need at least one finite torque sample, got {tau.tolist()[:5]}')
+    return -float(np.mean(tau))
+
+
+def _series(name, x, n=None) -> np.ndarray:
+    a = np.asarray(x, dtype=float).reshape(-1)
+    if n is not None and a.size == 1:
+        a = np.full(n, float(a[0]))
+    if n is not None and a.size != n:
+        raise ConfigError(f'{name}: expected {n} samples (same as t), got {a.size}')
+    if not np.all(np.isfinite(a)):
+        raise ConfigError(f'{name}: samples must be finite (NaN/inf at index {int(np.flatnonzero(~np.isfinite(a))[0])})')
+    return a
+
+
+def identify_step_response(t, q, r, d, spring: ElasticTransmission, t_step: float | None = None,
+                           delta: float | None = None, window: float | None = None) -> StepIdentification:
+    """Estimate ``I`` and ``beta`` of one joint from a recorded step response of ``r``.
+
+    Parameters
+    ----------
+    t : array_like (N,)
+        Sample times (s), strictly increasing.
+    q : array_like (N,)
+        Measured link position (rad).
+    r, d : array_like (N,) or scalar
+        Motor equilibrium and stiffness input actually applied (best: from the measured motor positions,
+        ``r = (theta1 + theta2)/2``, ``d = (theta1 - theta2)/2``, which include the servo lag).
+    spring : ElasticTransmission
+        The joint's spring model ``tau(phi, d)``.
+    t_step : float, optional
+        Time of the step; the robot must be at rest before it.  Default: first sample where ``r`` departs
+        from its initial value by more than 1e-9 rad.
+    delta : float, optional
+        Load torque ``Delta``; default from the holding torque over the samples before the step.
+    window : float, optional
+        Use only ``window`` seconds after the step (default: all).
+
+    Returns
+    -------
+    StepIdentification
+
+    Raises
+    ------
+    ConfigError
+        Bad arrays, no step found, too few samples, or a fit giving non-positive ``I``.
+    """
+    t = _series('t', t)
+    n = t.size
+    if n < 10 or not np.all(np.diff(t) > 0):
+        raise ConfigError(f't: need >= 10 strictly increasing samples, got {n}')
+    q = _series('q', q, n)
+    r = _series('r', r, n)
+    d = _series('d', d, n)
+    if t_step is None:
+        moved = np.flatnonzero(np.abs(r - r[0]) > 1e-9)
+        if moved.size == 0:
+            raise ConfigError('r: no step found (r never departs from its initial value)')
+        i0 = max(int(moved[0]) - 1, 0)
+    else:
+        i0 = int(np.searchsorted(t, float(t_step), side='right')) - 1
+        if not 0 <= i0 < n - 10:
+            raise ConfigError(f't_step: must lie inside the record with >= 10 samples after it, got {t_step}')
+    if delta is None:
+        pre = slice(0, i0 + 1)
+        delta = holding_torque_delta(spring.torque(q[pre] - r[pre], d[pre]))
+    i1 = n if window is None else int(np.searchsorted(t, t[i0] + float(window), side='right'))
+    # start one sample after the step: an ideal step of r is a jump between t[i0] and t[i0 + 1], which a
+    # trapezoid would smear; the (unknown) velocity reached there becomes a third regressor instead
+    ts, qs, rs, ds = t[i0 + 1:i1], q[i0 + 1:i1], r[i0 + 1:i1], d[i0 + 1:i1]
+    if ts.size < 10:
+        raise ConfigError(f'window: leaves {ts.size} samples after the step, need >= 10')
+    # twice-integrated joint model (4): I (q - q_s - v_s (t - t_s)) + beta int (q - q_s) = -int int (tau + Delta)
+    forcing = spring.torque(qs - rs, ds) + delta
+    rhs = -cumulative_trapezoid(cumulative_trapezoid(forcing, ts, initial=0.0), ts, initial=0.0)
+    a = qs - qs[0]
+    b = cumulative_trapezoid(a, ts, initial=0.0)
+    tt = ts - ts[0]
+    # regressors: I, beta, I v_s (velocity one sample after the step), c (constant torque offset: encoder
+    # quantization of q - r and slow bias, which the double integral would otherwise amplify as t^2/2)
+    X = np.column_stack([a, b, -tt, 0.5 * tt ** 2])
+    sol, *_ = np.linalg.lstsq(X, rhs, rcond=None)
+    inertia, damping, offset = float(sol[0]), float(sol[1]), -float(sol[3])
+    if not inertia > 0.0:
+        raise ConfigError(f'step response: the fit gave I = {inertia:.3g} <= 0 (step too small, robot not at rest '
+                          'before the step, or no motion recorded)')
+    res = rhs - X @ sol
+    scale = float(np.sqrt(np.mean(rhs ** 2))) or 1.0
+    sigma = float(spring.stiffness(qs[-1] - rs[-1], ds[-1]))
+    omega_n = float(np.sqrt(sigma / inertia))
+    zeta = float(damping / (2.0 * np.sqrt(sigma * inertia)))
+    return StepIdentification(inertia=inertia, damping=damping, load_torque=float(delta), torque_offset=offset,
+                              sigma=sigma,
+                              omega_n=omega_n, zeta=zeta, residual_rms=float(np.sqrt(np.mean(res ** 2))) / scale)
+
+
+@dataclass
+class StepExperiment:
+    """Recording and result of :func:`run_step_identification` for one joint."""
+
+    joint: int
+    t: np.ndarray
+    q: np.ndarray            # (N, J) measured link positions
+    r: np.ndarray            # (N, J) actual motor equilibria from the measured motor positions
+    d: np.ndarray            # (N, J)
+    tau: np.ndarray          # (N, J)
+    result: StepIdentification
+    extra: dict = field(default_factory=dict)
+
+
+def run_step_identification(robot, joint: int, q0, step: float = 0.1, d=0.0, settle: float = 1.0,
+                            duration: float = 3.0, rate: float = 200.0) -> StepExperiment:
+    """Run the step-response experiment on a :class:`~soft_ilc_ros.sim.robot.SimulatedRobot` and identify.
+
+    The robot is reset at rest at ``q0``, left ``settle`` s, then ``r`` of ``joint`` steps by ``step`` while
+    the other joints hold their references; ``duration`` s are recorded at ``rate`` Hz (measured ``q`` and
+    motor positions) and passed to :func:`identify_step_response` (``Delta`` from the rest before the step).
+
+    Parameters
+    ----------
+    robot : SimulatedRobot
+    joint : int
+        0-based joint index.
+    q0 : array_like (J,)
+        Initial pose.
+    step : float
+        Step of ``r`` (rad, non-zero).
+    d : float or array_like (J,)
+        Stiffness inputs held during the test.
+    settle, duration, rate : float
+        Seconds at rest before the step, seconds recorded after it, sampling rate (Hz).
+
+    Returns
+    -------
+    StepExperiment
+    """
+    n = robot.n_joints
+    if not isinstance(joint, (int, np.integer)) or not 0 <= joint < n:
+        raise ConfigError(f'joint: must be an integer in [0, {n - 1}], got {joint!r}')
+    if not np.isfinite(step) or step == 0.0:
+        raise ConfigError(f'step: must be finite and non-zero (rad), got {step!r}')
+    for name, v in (('settle', settle), ('duration', duration), ('rate', rate)):
+        if not (np.isfinite(v) and v > 0):
+            raise ConfigError(f'{name}: must be finite and > 0, got {v!r}')
+    d = np.broadcast_to(np.asarray(d, dtype=float), (n,)).copy()
+    robot.reset(q0, d=d)
+    r_hold = robot.r.copy()
+    robot.set_command(r_hold, d)
+    dt = 1.0 / rate
+    n_pre = max(int(round(settle * rate)), 2)
+    n_post = max(int(round(duration * rate)), 10)
+    rows = []
+
+    def sample():
+        m = robot.measure()
+        rows.append((m.time, m.q, 0.5 * (m.theta1 + m.theta2), 0.5 * (m.theta1 - m.theta2), m.tau))
+
+    sample()
+    for _ in range(n_pre):
+        robot.advance(dt)
+        sample()
+    if np.max(np.abs(robot.qd)) > 1e-3:
+        raise StateError(f'step identification: robot not at rest after settle = {settle} s '
+                         f'(|qd| = {np.max(np.abs(robot.qd)):.3g} rad/s); increase settle')
+    r_cmd = r_hold.copy()
+    r_cmd[joint] += step
+    robot.set_command(r_cmd, d)
+    for _ in range(n_post):
+        robot.advance(dt)
+        sample()
+    t = np.array([x[0] for x in rows])
+    q, r, dd, tau = (np.array([x[k] for x in rows]) for k in (1, 2, 3, 4))
+    t_step = t[n_pre]
+    res = identify_step_response(t, q[:, joint], r[:, joint], dd[:, joint], robot.springs[joint], t_step=t_step)
+    return StepExperiment(joint=int(joint), t=t, q=q, r=r, d=dd, tau=tau, result=res)

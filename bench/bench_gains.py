@@ -1,0 +1,62 @@
+"""Benchmark of the gain synthesis (soft_ilc_ros.ilc.gains); prints figures, asserts nothing.
+
+Run: ``.venv/bin/python bench/bench_gains.py [--repeats 7]``
+
+Figures (median of the repeats, wall clock):
+* synthesize(): r0 (11) + linearisation (15) + Riccati (19) + K_on/K_off/conditions for 3 qbmove joints on the
+  paper's Exp. 2 task (29) with the Fig. 6-like stiffness profiles, 20 s at 1 kHz (20001 samples), R = 3;
+* the same with R chosen from a stiffness budget delta = 0.6 N m/rad (as in the paper's Exp. 2);
+* Exp. 1 (27) at 200 Hz, one joint, for reference.
+"""
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+from soft_ilc_ros.ilc.gains import JointModel, synthesize
+from soft_ilc_ros.ilc.trajectory import PaperExp1Ramp, PaperExp2Cosine, PaperExp2Stiffness
+from soft_ilc_ros.model.spring import QbmoveSpring
+
+
+def _median_time(fn, repeats):
+    """Median wall time, best wall time, median CPU time of this process, last result."""
+    times, cpu, out = [], [], None
+    for _ in range(repeats):
+        t0, c0 = time.perf_counter(), time.process_time()
+        out = fn()
+        times.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return statistics.median(times), min(times), statistics.median(cpu), out
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--repeats', type=int, default=7)
+    args = ap.parse_args(argv)
+    model = JointModel(inertia=0.005, damping=0.02, load_torque=0.0, spring=QbmoveSpring())
+    Q = [1.0, 0.01]
+
+    ref = PaperExp2Cosine(3, duration=20.0).sample(1000.0)
+    d = PaperExp2Stiffness(3).evaluate(ref.t)
+    med, best, cpu, gains = _median_time(lambda: synthesize([model] * 3, ref, d, Q, R=3.0), args.repeats)
+    print(f'synthesize 3 joints x 20 s x 1 kHz ({ref.n_samples} samples), R = 3: '
+          f'median {med * 1e3:.1f} ms wall (best {best * 1e3:.1f} ms, median CPU {cpu * 1e3:.1f} ms; goal <= 100 ms)')
+    print('  delta per joint [N m/rad]:', ', '.join(f'{g.delta:.4f}' for g in gains),
+          '| margins (16):', ', '.join(f'{g.margin16:.3f}' for g in gains),
+          '| (21):', ', '.join(f'{g.margin21:.3f}' for g in gains))
+
+    reps = max(1, args.repeats // 2)
+    med, best, cpu, gains = _median_time(lambda: synthesize([model] * 3, ref, d, Q, delta=0.6), reps)
+    print(f'synthesize with R from delta = 0.6 N m/rad (3 joints x 20 s x 1 kHz): median {med * 1e3:.0f} ms wall '
+          f'(best {best * 1e3:.0f} ms, CPU {cpu * 1e3:.0f} ms) -> R = {gains[0].R:.4f}, '
+          f'max delta = {max(g.delta for g in gains):.4f}')
+
+    ref1 = PaperExp1Ramp().sample(200.0)
+    med, best, cpu, gains = _median_time(lambda: synthesize([model], ref1, 0.0, Q, R=1.0), args.repeats)
+    print(f'synthesize Exp 1 (1 joint, 2 s x 200 Hz), R = 1: median {med * 1e3:.1f} ms wall; '
+          f'delta = {gains[0].delta:.4f}')
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,549 @@
+"""Gain synthesis of the decentralized ILC (paper Sec. III-B/C): r0 (11), linearisation (14)-(15),
+Riccati (19), K_on (18), K_off (22)-(24), convergence conditions (16)/(21), stiffness bound (9)/(10).
+
+Per joint i (index dropped)::
+
+    r0      :  -tau(q_hat - r0, d) = I q_hat'' + beta q_hat' + Delta                        (11)
+    sigma   =  dtau/dq (q_hat - r0, d)
+    A       =  [[0, 1], [-sigma/I, -beta/I]],   B = [0, sigma/I]^T                         (15)
+    S'      =  -S A - A^T S + S B R^-1 B^T S - Q,   S(t_f) = 0                             (19)
+    K_on    =  B^T S / R = sigma/(I R) [S21, S22]                                          (18)
+    K_off   =  (1 + eps) I/sigma [|S21|/|S22|, 1]                                          (22)-(24)
+    delta   =  max_t sigma(t) |K_pon(t)|                                                   (9)/(10)
+
+Numerics.  (19) is integrated backwards in time as the 3-unknown symmetric system (S11, S12, S22) of all
+joints at once with LSODA (:func:`scipy.integrate.odeint`, rtol 1e-7, atol 1e-11 max|Q|) on a
+piecewise-linear interpolation of A(t), B(t) between grid samples; the solver's dense output gives S on the
+grid.  The right-hand side is generated straight-line float code (O(1) grid look-up), which is what makes
+3 joints x 20 s x 1 kHz take a few tens of milliseconds (bench/bench_gains.py).  Checked against closed forms,
+the ARE and the residual of (19) in test/unit/test_gains.py (relative error ~1e-6).
+
+Terminal 0/0 in (23).  S(t_f) = 0, so S22 -> 0 and S21 -> 0 at t_f.  Near t_f,
+``S(t) = Q (t_f - t) + O((t_f - t)^2)``, hence ``|S21|/|S22| -> |Q12|/Q22``: samples where S22 is not
+resolvable (S22 <= 1e-12 max S22, in practice only t = t_f) use that limit.
+
+Terminal sample of (16).  K_on(t_f) = 0, so ``|1/(1 + K_on B)| = 1`` at t = t_f exactly: (16) is a strict
+inequality on [0, t_f) and marginal at t_f by construction of (19).  ``cond16`` reports all samples;
+:attr:`JointGains.margin16` and :attr:`JointGains.conditions_hold` use the samples before t_f.
+"""
+from __future__ import annotations
+
+import bisect
+import math
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+from scipy.integrate import odeint
+from scipy.optimize import brentq
+
+from soft_ilc_ros.errors import ConfigError, InfeasibleTrajectoryError, SoftIlcError
+from soft_ilc_ros.ilc.trajectory import Reference
+from soft_ilc_ros.model.spring import ElasticTransmission
+
+__all__ = ['JointModel', 'JointGains', 'initial_guess', 'linearize', 'riccati', 'synthesize_joint', 'synthesize',
+           'validate_Q', 'validate_R', 'validate_epsilon', 'R_for_delta', 'DEFAULT_EPSILON']
+
+DEFAULT_EPSILON = 0.9
+_RTOL = 1e-7
+_ATOL = 1e-11   # scaled by max|Q| in riccati()
+
+
+# ---------------------------------------------------------------------------------------------- model
+@dataclass(frozen=True)
+class JointModel:
+    """Decoupled single-joint model of (4): ``I q'' + beta q' + tau(q - r, d) + Delta = 0`` (nominal).
+
+    Attributes
+    ----------
+    inertia : float
+        ``I_i`` > 0 (kg m^2).
+    damping : float
+        ``beta_i`` >= 0 (N m s / rad).
+    load_torque : float
+        ``Delta_i`` (N m), torque needed to hold the initial configuration.
+    spring : ElasticTransmission
+        ``tau_i``.
+    """
+
+    inertia: float
+    damping: float
+    load_torque: float
+    spring: ElasticTransmission
+
+    def __post_init__(self):
+        object.__setattr__(self, 'inertia', _finite('model.inertia', self.inertia, '> 0', lambda x: x > 0))
+        object.__setattr__(self, 'damping', _finite('model.damping', self.damping, '>= 0', lambda x: x >= 0))
+        object.__setattr__(self, 'load_torque', _finite('model.load_torque', self.load_torque, 'finite',
+                                                        lambda x: True))
+        if not isinstance(self.spring, ElasticTransmission):
+            raise ConfigError(f'model.spring: must be an ElasticTransmission, got {type(self.spring).__name__}')
+
+    def to_dict(self) -> dict:
+        return {'inertia': self.inertia, 'damping': self.damping, 'load_torque': self.load_torque,
+                'spring': self.spring.to_dict()}
+
+
+@dataclass
+class JointGains:
+    """Gains of one joint on the trial grid ``t`` (N,).
+
+    Attributes
+    ----------
+    t, r0, sigma : (N,) arrays
+        Grid, initial guess (11), linearised stiffness.
+    A : (N, 2, 2) ; B : (N, 2)
+        (15).
+    S : (N, 2, 2)
+        Solution of (19).
+    K_on : (N, 2)
+        ``[K_pon, K_don]`` of (18).
+    K_off : (N, 2)
+        ``[K_poff, K_doff]`` of (22)-(24).
+    R, Q, epsilon
+        Weights used.
+    delta : float
+        ``max_t sigma(t) |K_pon(t)|``, the stiffness change bound of (9)/(10) (N m / rad).
+    cond16, cond21 : (N,) arrays
+        ``|1/(1 + K_on B)|`` and ``|1 - K_off B|``, both must be < 1.
+    d : (N,) array
+        Stiffness input used.
+    """
+
+    t: np.ndarray
+    r0: np.ndarray
+    sigma: np.ndarray
+    A: np.ndarray
+    B: np.ndarray
+    S: np.ndarray
+    K_on: np.ndarray
+    K_off: np.ndarray
+    R: float
+    Q: np.ndarray
+    epsilon: float
+    delta: float
+    cond16: np.ndarray
+    cond21: np.ndarray
+    d: np.ndarray = field(default=None)
+
+    @property
+    def K_pon(self) -> np.ndarray:
+        return self.K_on[:, 0]
+
+    @property
+    def K_don(self) -> np.ndarray:
+        return self.K_on[:, 1]
+
+    @property
+    def K_poff(self) -> np.ndarray:
+        return self.K_off[:, 0]
+
+    @property
+    def K_doff(self) -> np.ndarray:
+        return self.K_off[:, 1]
+
+    @property
+    def margin16(self) -> float:
+        """Worst margin ``1 - max cond16`` over [0, t_f) (t_f excluded, see module notes)."""
+        c = self.cond16[:-1] if self.cond16.size > 1 else self.cond16
+        return float(1.0 - np.max(c))
+
+    @property
+    def margin21(self) -> float:
+        """Worst margin ``1 - max cond21`` over [0, t_f]."""
+        return float(1.0 - np.max(self.cond21))
+
+    @property
+    def conditions_hold(self) -> bool:
+        """(16) on [0, t_f) and (21) on [0, t_f] hold strictly."""
+        return self.margin16 > 0.0 and self.margin21 > 0.0
+
+    def summary(self) -> dict:
+        """Scalar figures (JSON-able)."""
+        return {'R': self.R, 'epsilon': self.epsilon, 'delta': self.delta, 'margin16': self.margin16,
+                'margin21': self.margin21, 'max_K_pon': float(np.max(np.abs(self.K_pon))),
+                'max_K_don': float(np.max(np.abs(self.K_don))), 'sigma_min': float(np.min(self.sigma)),
+                'sigma_max': float(np.max(self.sigma))}
+
+
+# ---------------------------------------------------------------------------------------------- validation
+def _finite(name, value, rng, ok):
+    try:
+        x = float(value)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f'{name}: must be a number {rng}, got {value!r}') from exc
+    if not (math.isfinite(x) and ok(x)):
+        raise ConfigError(f'{name}: must be finite and {rng}, got {value!r}')
+    return x
+
+
+def validate_R(R, name: str = 'R') -> float:
+    """``R`` > 0 and finite."""
+    return _finite(name, R, '> 0', lambda x: x > 0)
+
+
+def validate_epsilon(epsilon, name: str = 'epsilon') -> float:
+    """``epsilon`` in [0, 1) (Proposition 4)."""
+    return _finite(name, epsilon, 'in [0, 1)', lambda x: 0.0 <= x < 1.0)
+
+
+def validate_Q(Q, name: str = 'Q') -> np.ndarray:
+    """``Q`` as a 2x2 symmetric positive definite matrix; ``[q11, q22]`` means ``diag(q11, q22)``."""
+    try:
+        q = np.asarray(Q, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f'{name}: must be [q11, q22] or a 2x2 matrix, got {Q!r}') from exc
+    if q.shape == (2,):
+        q = np.diag(q)
+    elif q.shape == (4,):
+        q = q.reshape(2, 2)
+    if q.shape != (2, 2) or not np.all(np.isfinite(q)):
+        raise ConfigError(f'{name}: must be [q11, q22] or a finite 2x2 matrix, got {np.asarray(Q).tolist()!r}')
+    if abs(q[0, 1] - q[1, 0]) > 1e-12 * max(1.0, np.abs(q).max()):
+        raise ConfigError(f'{name}: must be symmetric, got {q.tolist()}')
+    q = 0.5 * (q + q.T)
+    if np.linalg.eigvalsh(q).min() <= 0.0:
+        raise ConfigError(f'{name}: must be positive definite (eigenvalues > 0), got {q.tolist()} '
+                          f'with eigenvalues {np.linalg.eigvalsh(q).round(6).tolist()}')
+    return q
+
+
+# ---------------------------------------------------------------------------------------------- (11)
+def initial_guess(model: JointModel, q, qd, qdd, d, *, t=None, joint: str | int | None = None) -> np.ndarray:
+    """First-iteration feedforward r0 of one joint, (11).
+
+    Solves ``-tau(q_hat - r0, d) = I q_hat'' + beta q_hat' + Delta`` for ``r0``.
+
+    Parameters
+    ----------
+    model : JointModel
+    q, qd, qdd : (N,) arrays
+        Desired motion of this joint.
+    d : float or (N,) array
+        Stiffness input.
+    t : (N,) array, optional
+        Grid times (only for the error message).
+    joint : str or int, optional
+        Joint name (only for the error message).
+
+    Raises
+    ------
+    InfeasibleTrajectoryError
+        If the needed torque exceeds what the spring transmits within its deflection range; the message
+        names the joint, the time, the torque needed and the maximum available.
+    """
+    q = np.asarray(q, dtype=float)
+    d = np.broadcast_to(np.asarray(d, dtype=float), q.shape)
+    # (11): spring torque needed to realise the motion
+    tau = -(model.inertia * np.asarray(qdd, dtype=float) + model.damping * np.asarray(qd, dtype=float)
+            + model.load_torque)
+    limit = np.broadcast_to(model.spring.max_torque(d), q.shape)
+    bad = ~(np.abs(tau) <= limit)
+    if np.any(bad):
+        k = int(np.flatnonzero(bad)[0])
+        when = f't = {float(np.asarray(t)[k]):.4g} s' if t is not None else f'sample {k}'
+        who = f'joint {joint}' if joint is not None else 'joint'
+        raise InfeasibleTrajectoryError(
+            f'{who}: at {when} the trajectory needs a spring torque of {abs(float(tau[k])):.4g} N m, but the '
+            f'{model.spring.kind} spring transmits at most {float(limit[k]):.4g} N m (max_deflection '
+            f'{model.spring.max_deflection:g} rad, d = {float(d[k]):g} rad); slow the trajectory down, raise d '
+            f'or reduce the load')
+    return q - model.spring.deflection(tau, d)
+
+
+def linearize(model: JointModel, q, r0, d) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(14)-(15) along ``(q_hat, r0)``: returns ``sigma (N,), A (N, 2, 2), B (N, 2)``."""
+    sigma = np.asarray(model.spring.stiffness(np.asarray(q) - np.asarray(r0), d), dtype=float)
+    sigma = np.broadcast_to(sigma, np.shape(q)).astype(float)
+    if not np.all(sigma > 0):
+        raise InfeasibleTrajectoryError(f'spring stiffness along the trajectory must be > 0, got min {sigma.min():g}')
+    n = sigma.shape[0]
+    A = np.zeros((n, 2, 2))
+    A[:, 0, 1] = 1.0
+    A[:, 1, 0] = -sigma / model.inertia          # (15)
+    A[:, 1, 1] = -model.damping / model.inertia
+    B = np.zeros((n, 2))
+    B[:, 1] = sigma / model.inertia              # (15)
+    return sigma, A, B
+
+
+# ---------------------------------------------------------------------------------------------- (19)
+def riccati(t, A, B, Q, R) -> np.ndarray:
+    """Differential Riccati equation (19) integrated backwards from ``S(t_f) = 0``.
+
+    ``S' = -S A - A^T S + S B R^-1 B^T S - Q`` with ``A(t), B(t)`` linear between grid samples.
+
+    Parameters
+    ----------
+    t : (N,) array, strictly increasing
+    A : (N, 2, 2) or (M, N, 2, 2) array
+    B : (N, 2) or (M, N, 2) array
+        ``M`` independent systems (e.g. joints) are integrated together.
+    Q : (2, 2) array, symmetric positive definite
+    R : float or (M,) array, > 0
+
+    Returns
+    -------
+    numpy.ndarray
+        ``S`` on the grid, (N, 2, 2) (or (M, N, 2, 2)), symmetric.
+    """
+    t = np.asarray(t, dtype=float)
+    A = np.asarray(A, dtype=float)
+    B = np.asarray(B, dtype=float)
+    single = A.ndim == 3
+    if single:
+        A, B = A[None], B[None]
+    M, N = A.shape[:2]
+    if t.shape != (N,) or A.shape != (M, N, 2, 2) or B.shape != (M, N, 2):
+        raise ValueError(f'riccati: shapes t {t.shape}, A {A.shape}, B {B.shape} do not match (N,), (N,2,2), (N,2)')
+    if N < 2 or np.any(np.diff(t) <= 0):
+        raise ValueError('riccati: t must have >= 2 strictly increasing samples')
+    Q = validate_Q(Q)
+    R = np.broadcast_to(np.asarray(R, dtype=float), (M,))
+    for r in R:
+        validate_R(r)
+    q11, q12, q22 = float(Q[0, 0]), float(Q[0, 1]), float(Q[1, 1])
+    # per system, per sample: a11 a12 a21 a22 g11 g12 g22 with G = B B^T / R
+    coef = np.stack([A[..., 0, 0], A[..., 0, 1], A[..., 1, 0], A[..., 1, 1],
+                     B[..., 0] ** 2 / R[:, None], B[..., 0] * B[..., 1] / R[:, None], B[..., 1] ** 2 / R[:, None]],
+                    axis=-1)                                      # (M, N, 7)
+    rhs = _riccati_rhs(t, coef, (q11, q12, q22))
+    tf = float(t[-1])
+    s_grid = (tf - t)[::-1].copy()
+    s_grid[0] = 0.0
+    y, info = odeint(rhs, np.zeros(3 * M), s_grid, rtol=_RTOL, atol=_ATOL * float(np.abs(Q).max()),
+                     full_output=True, mxstep=100000)
+    if info.get('message', '') != 'Integration successful.':
+        raise SoftIlcError(f'riccati: integration of (19) failed: {info.get("message")}')
+    y = y[::-1]                                                   # back to forward time
+    S = np.empty((M, N, 2, 2))
+    S[..., 0, 0] = y[:, 0::3].T
+    S[..., 0, 1] = S[..., 1, 0] = y[:, 1::3].T
+    S[..., 1, 1] = y[:, 2::3].T
+    S[:, -1] = 0.0                                                # exact boundary condition S(t_f) = 0
+    return S[0] if single else S
+
+
+def _riccati_rhs(t: np.ndarray, coef: np.ndarray, q: tuple[float, float, float]):
+    """Right-hand side ``dS/ds = -dS/dt`` of (19) in reversed time ``s = t_f - t`` for M stacked systems.
+
+    ``coef`` (M, N, 7) holds per sample ``a11 a12 a21 a22 g11 g12 g22`` (``G = B B^T / R``); between grid
+    samples they are linear in t.  For speed the function is generated as straight-line float code: constant
+    coefficients become literals and only the time-varying ones are looked up (O(1) on a uniform grid).
+    The unknowns are ``y = [S11, S12, S22]`` of each system in turn::
+
+        -dS/dt = (S A + A^T S) - S G S + Q                                                   (19)
+    """
+    M, N = coef.shape[:2]
+    env = {'bisect_right': bisect.bisect_right}
+    steps = np.diff(t)
+    uniform = bool(np.ptp(steps) <= 1e-9 * (t[-1] - t[0]) / (N - 1))
+    env.update(tl=t.tolist(), dts=steps.tolist(), t0=float(t[0]), tf=float(t[-1]),
+               inv_dt=(N - 1) / float(t[-1] - t[0]), last=N - 2)
+    names = ('a11', 'a12', 'a21', 'a22', 'g11', 'g12', 'g22')
+    # -dS/dt = (S A + A^T S) - S G S + Q, expanded into monomials: (coefficient, multiplier, monomial)
+    terms = {
+        'a': [('a11', 2, 's11'), ('a21', 2, 's12'), ('g11', -1, 's11*s11'), ('g12', -2, 's11*s12'),
+              ('g22', -1, 's12*s12'), ('q11', 1, '')],
+        'b': [('a12', 1, 's11'), ('a22', 1, 's12'), ('a11', 1, 's12'), ('a21', 1, 's22'), ('g11', -1, 's11*s12'),
+              ('g12', -1, 's11*s22'), ('g12', -1, 's12*s12'), ('g22', -1, 's12*s22'), ('q12', 1, '')],
+        'c': [('a12', 2, 's12'), ('a22', 2, 's22'), ('g11', -1, 's12*s12'), ('g12', -2, 's12*s22'),
+              ('g22', -1, 's22*s22'), ('q22', 1, '')],
+    }
+    qvals = dict(zip(('q11', 'q12', 'q22'), (float(v) for v in q)))
+    lines = ['def rhs(y, s):', '    tt = tf - s']
+    if uniform:
+        lines += ['    x = (tt - t0) * inv_dt', '    k = int(x)',
+                  '    k = last if k > last else (0 if k < 0 else k)', '    w = x - k']
+    else:
+        lines += ['    k = min(max(bisect_right(tl, tt) - 1, 0), last)', '    w = (tt - tl[k]) / dts[k]']
+    ys = ', '.join(f's11_{m}, s12_{m}, s22_{m}' for m in range(M))
+    lines.append(f'    {ys}, = y.tolist()')
+    outs = []
+    for m in range(M):
+        c = coef[m]
+        const = np.all(c == c[:1], axis=0)
+        values = dict(qvals)
+        for i, nm in enumerate(names):
+            if const[i]:
+                values[nm] = float(c[0, i])
+            else:
+                env[f'c{m}_{i}'] = c[:, i].tolist()
+                lines.append(f'    u = c{m}_{i}[k]; {nm}_{m} = u + w * (c{m}_{i}[k + 1] - u)')
+        for key in ('a', 'b', 'c'):
+            parts = []
+            for nm, mult, mono in terms[key]:
+                mono = mono.replace('s11', f's11_{m}').replace('s12', f's12_{m}').replace('s22', f's22_{m}')
+                if nm in values:                               # constant coefficient: fold, drop zeros
+                    v = mult * values[nm]
+                    if v != 0.0:
+                        parts.append(f'{v!r}*{mono}' if mono else repr(v))
+                else:
+                    parts.append(f'{mult}*{nm}_{m}*{mono}' if mono else f'{mult}*{nm}_{m}')
+            lines.append(f'    o{m}{key} = ' + (' + '.join(parts) if parts else '0.0'))
+            outs.append(f'o{m}{key}')
+    lines.append(f'    return [{", ".join(outs)}]')
+    exec(compile('\n'.join(lines), '<riccati_rhs>', 'exec'), env)  # noqa: S102 (generated from numbers only)
+    return env['rhs']
+
+
+# ---------------------------------------------------------------------------------------------- gains
+def _gains_from_S(sigma, A, B, S, Q, R, epsilon, inertia):
+    """(18), (22)-(24), (16), (21) and delta for one joint."""
+    K_on = np.einsum('ni,nij->nj', B, S) / R                     # (18) K_on = B^T S / R
+    s21, s22 = S[:, 1, 0], S[:, 1, 1]
+    resolvable = s22 > 1e-12 * max(float(np.max(s22)), 1e-300)
+    limit = abs(Q[0, 1]) / Q[1, 1]                                 # S ~ Q (t_f - t) near t_f
+    ratio = np.where(resolvable, np.abs(s21) / np.where(resolvable, np.abs(s22), 1.0), limit)
+    K_doff = (1.0 + epsilon) * inertia / sigma                     # (22) (1 + eps) B^+
+    K_off = np.column_stack([ratio * K_doff, K_doff])              # (23)-(24)
+    KonB = np.einsum('ni,ni->n', K_on, B)
+    cond16 = np.abs(1.0 / (1.0 + KonB))                            # (16)
+    cond21 = np.abs(1.0 - np.einsum('ni,ni->n', K_off, B))         # (21)
+    delta = float(np.max(sigma * np.abs(K_on[:, 0])))              # (9)/(10)
+    return K_on, K_off, cond16, cond21, delta
+
+
+def _prepare(models, reference: Reference, d, joint_names):
+    J = reference.n_joints
+    if len(models) != J:
+        raise ConfigError(f'models: need one JointModel per joint ({J}), got {len(models)}')
+    try:
+        d = np.asarray(d, dtype=float)
+        if d.ndim == 1 and J == 1 and d.shape[0] == reference.n_samples:
+            d = d[:, None]
+        d = np.broadcast_to(d, (reference.n_samples, J))
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f'd: stiffness inputs must be a number, (J,) = ({J},) or (N, J) = '
+                          f'({reference.n_samples}, {J}), got shape {np.shape(d)}') from exc
+    if not np.all(np.isfinite(d)):
+        raise ConfigError('d: stiffness inputs must be finite, got NaN/inf')
+    names = list(joint_names) if joint_names is not None else [str(j + 1) for j in range(J)]
+    lin = []
+    for j, m in enumerate(models):
+        r0 = initial_guess(m, reference.q[:, j], reference.qd[:, j], reference.qdd[:, j], d[:, j],
+                           t=reference.t, joint=names[j])
+        sigma, A, B = linearize(m, reference.q[:, j], r0, d[:, j])
+        lin.append((r0, sigma, A, B))
+    return d, lin
+
+
+def _solve_all(reference, models, d, lin, Q, R, epsilon) -> list[JointGains]:
+    A = np.stack([x[2] for x in lin])
+    B = np.stack([x[3] for x in lin])
+    S = riccati(reference.t, A, B, Q, R)
+    out = []
+    for j, (r0, sigma, Aj, Bj) in enumerate(lin):
+        K_on, K_off, c16, c21, delta = _gains_from_S(sigma, Aj, Bj, S[j], Q, R, epsilon, models[j].inertia)
+        out.append(JointGains(t=reference.t, r0=r0, sigma=sigma, A=Aj, B=Bj, S=S[j], K_on=K_on, K_off=K_off,
+                              R=float(R), Q=Q.copy(), epsilon=epsilon, delta=delta, cond16=c16, cond21=c21,
+                              d=np.array(d[:, j])))
+    return out
+
+
+def _delta_of_R(reference, lin, Q, R) -> float:
+    A = np.stack([x[2] for x in lin])
+    B = np.stack([x[3] for x in lin])
+    S = riccati(reference.t, A, B, Q, R)
+    # (9)/(10): sigma |K_pon| = sigma * (B^T S)_1 / R, worst joint
+    return max(float(np.max(lin[j][1] * np.abs(np.einsum('ni,ni->n', B[j], S[j, :, :, 0])) / R))
+               for j in range(len(lin)))
+
+
+def R_for_delta(reference: Reference, models: Sequence[JointModel], d, Q, delta: float,
+                rel_tol: float = 0.01, joint_names=None, _prepared=None) -> float:
+    """Smallest common ``R`` with ``max_i max_t sigma_i |K_pon,i| <= delta`` (Proposition 2 made constructive).
+
+    ``delta(R)`` decreases monotonically with ``R``; it is bracketed by decades and the root of
+    ``log delta(R) = log delta_budget`` is found by Brent's method on ``log R``; the returned ``R`` satisfies the
+    budget and ``R (1 - rel_tol)`` does not (up to the monotonicity of delta(R)).
+    """
+    budget = _finite('delta', delta, '> 0', lambda x: x > 0)
+    Q = validate_Q(Q)
+    d, lin = _prepared if _prepared is not None else _prepare(models, reference, d, joint_names)
+    cache = {}
+
+    def f(logR):
+        if logR not in cache:
+            cache[logR] = math.log(_delta_of_R(reference, lin, Q, math.exp(logR))) - math.log(budget)
+        return cache[logR]
+
+    lo = hi = 0.0
+    if f(0.0) > 0:                      # delta(1) too big: increase R
+        while f(hi) > 0:
+            lo, hi = hi, hi + math.log(10.0)
+            if hi > math.log(1e12):
+                raise ConfigError(f'delta: budget {budget:g} N m/rad is not reachable with R <= 1e12')
+    else:
+        while f(lo) <= 0:
+            hi, lo = lo, lo - math.log(10.0)
+            if lo < math.log(1e-12):
+                return math.exp(hi)
+    xtol = 0.25 * math.log1p(rel_tol)
+    x = brentq(f, lo, hi, xtol=xtol)
+    while f(x) > 0:                     # land on the feasible side of the root
+        x += xtol
+    return math.exp(x)
+
+
+def synthesize(models: Sequence[JointModel], reference: Reference, d, Q, R: float | None = None,
+               delta: float | None = None, epsilon: float = DEFAULT_EPSILON,
+               joint_names: Sequence[str] | None = None) -> list[JointGains]:
+    """Gains of all joints (Algorithm 1, lines 5-7).
+
+    Parameters
+    ----------
+    models : list of JointModel
+        One per joint.
+    reference : Reference
+        Desired motion on the trial grid.
+    d : (N, J) array (or scalar / (J,))
+        Stiffness inputs on the grid.
+    Q : [q11, q22] or (2, 2)
+        State weight of (17), symmetric positive definite.
+    R : float, optional
+        Input weight of (17).  Exactly one of ``R`` and ``delta``.
+    delta : float, optional
+        Stiffness budget (N m / rad): the smallest common ``R`` with ``max_t sigma_i |K_pon,i| <= delta`` for
+        every joint is chosen (:func:`R_for_delta`).
+    epsilon : float
+        In [0, 1), (22).
+    joint_names : list of str, optional
+        For error messages.
+
+    Returns
+    -------
+    list of JointGains
+    """
+    if (R is None) == (delta is None):
+        raise ConfigError(f'R / delta: give exactly one of R (> 0) or delta (> 0), got R={R!r}, delta={delta!r}')
+    Q = validate_Q(Q)
+    epsilon = validate_epsilon(epsilon)
+    prepared = _prepare(models, reference, d, joint_names)
+    if R is None:
+        R = R_for_delta(reference, models, d, Q, delta, _prepared=prepared)
+    R = validate_R(R)
+    return _solve_all(reference, models, prepared[0], prepared[1], Q, R, epsilon)
+
+
+def synthesize_joint(model: JointModel, reference_j, d_j, Q, R: float | None = None, delta: float | None = None,
+                     epsilon: float = DEFAULT_EPSILON, t=None) -> JointGains:
+    """Gains of one joint.
+
+    Parameters
+    ----------
+    model : JointModel
+    reference_j : Reference with one joint, or tuple ``(q, qd, qdd)`` of (N,) arrays (then ``t`` is required)
+    d_j : float or (N,) array
+    Q, R, delta, epsilon
+        As in :func:`synthesize`.
+    t : (N,) array, optional
+        Grid, when ``reference_j`` is a tuple.
+    """
+    if not isinstance(reference_j, Reference):
+        if t is None:
+            raise ConfigError('synthesize_joint: t is required when reference_j is a (q, qd, qdd) tuple')
+        q, qd, qdd = (np.asarray(x, dtype=float).reshape(-1, 1) for x in reference_j)
+        reference_j = Reference(t=np.asarray(t, dtype=float), q=q, qd=qd, qdd=qdd)
+    d_j = np.broadcast_to(np.asarray(d_j, dtype=float), (reference_j.n_samples,))[:, None]
+    return synthesize([model], reference_j, d_j, Q, R=R, delta=delta, epsilon=epsilon)[0]

@@ -1,0 +1,234 @@
+"""Gain synthesis against the paper's numbers and against mathematical truth."""
+import math
+
+import numpy as np
+import pytest
+from scipy.linalg import solve_continuous_are
+
+from soft_ilc_ros.errors import ConfigError, InfeasibleTrajectoryError
+from soft_ilc_ros.ilc.gains import (JointModel, R_for_delta, initial_guess, linearize, riccati, synthesize,
+                                    synthesize_joint)
+from soft_ilc_ros.ilc.trajectory import (MinimumJerk, PaperExp1Ramp, PaperExp2Cosine, PaperExp2Stiffness,
+                                         PaperExp3Cosine)
+from soft_ilc_ros.model import LinearSpring, QbmoveSpring
+
+I, BETA = 0.005, 0.02
+Q = np.diag([1.0, 0.01])
+
+
+@pytest.fixture(scope='module')
+def model():
+    return JointModel(inertia=I, damping=BETA, load_torque=0.0, spring=QbmoveSpring())
+
+
+# ------------------------------------------------------------------------------------------- paper numbers
+@pytest.mark.parametrize('rate', [200.0, 1000.0])
+@pytest.mark.parametrize('R, delta', [(1.0, 0.33), (3.0, 0.12), (5.0, 0.08)])
+def test_exp1_delta_matches_paper(model, rate, R, delta):
+    ref = PaperExp1Ramp().sample(rate)
+    g = synthesize([model], ref, 0.0, Q, R=R)[0]
+    assert g.delta == pytest.approx(delta, abs=0.01)
+    assert g.conditions_hold and g.margin16 > 0 and g.margin21 == pytest.approx(0.1)
+
+
+@pytest.mark.parametrize('d, delta', [(0.0, 0.33), (0.17, 0.43), (0.44, 1.46)])
+def test_exp3_delta_matches_paper(model, d, delta):
+    ref = PaperExp3Cosine().sample(200.0)
+    g = synthesize([model], ref, d, Q, R=1.0)[0]
+    assert g.delta == pytest.approx(delta, rel=0.10)
+    assert g.conditions_hold
+
+
+def test_exp2_three_joints_conditions_over_whole_horizon(model):
+    ref = PaperExp2Cosine(3).sample(200.0)
+    d = PaperExp2Stiffness(3).evaluate(ref.t)
+    gains = synthesize([model] * 3, ref, d, Q, R=3.0)
+    for g in gains:
+        assert np.all(g.cond16[:-1] < 1.0) and g.cond16[-1] == pytest.approx(1.0)   # S(t_f) = 0
+        np.testing.assert_allclose(g.cond21, 0.9, rtol=1e-12)                        # |1 - (1 + eps)| = eps
+        assert np.all(np.isfinite(g.K_off)) and np.all(np.isfinite(g.K_on))
+        assert np.all(g.K_on[:-1, 1] > 0) and np.all(g.S[:-1, 1, 1] > 0)
+
+
+# ------------------------------------------------------------------------------------------- truth
+def test_scalar_riccati_closed_form():
+    """A = diag(a1, a2), B = [0, b], diagonal Q: S12 = 0, S22 obeys the scalar Riccati ODE (tanh-type form)
+    and S11 the linear one; both have closed forms."""
+    a1, a2, b, R, T = -0.7, 1.3, 2.0, 0.5, 3.0
+    q11, q22 = 2.0, 0.3
+    t = np.linspace(0.0, T, 3001)
+    A = np.tile(np.diag([a1, a2]), (t.size, 1, 1))
+    B = np.tile([0.0, b], (t.size, 1))
+    S = riccati(t, A, B, np.diag([q11, q22]), R)
+    tau = T - t
+    k = b * b / R
+    gam = math.sqrt(a2 * a2 + k * q22)
+    e = np.exp(-2 * gam * tau)
+    s22 = q22 * (1 - e) / ((gam - a2) + (gam + a2) * e)
+    s11 = q11 / (2 * a1) * (np.exp(2 * a1 * tau) - 1)
+    np.testing.assert_allclose(S[:, 1, 1], s22, rtol=2e-6, atol=1e-12)
+    np.testing.assert_allclose(S[:, 0, 0], s11, rtol=2e-6, atol=1e-12)
+    np.testing.assert_allclose(S[:, 0, 1], 0.0, atol=1e-12)
+    np.testing.assert_array_equal(S[:, 0, 1], S[:, 1, 0])
+    # s22 -> the ARE root (a2 + gam) / k away from T, with the exp(-2 gam tau) rate of the tanh-type solution
+    gap = abs(S[0, 1, 1] - (a2 + gam) / k) / ((a2 + gam) / k)
+    assert gap == pytest.approx(2 * gam / (gam - a2) * math.exp(-2 * gam * T), rel=1e-3)
+
+
+def test_riccati_residual_time_varying(model):
+    """Finite-difference dS/dt against the right-hand side of (19) along a time-varying solution."""
+    ref = PaperExp2Cosine(1).sample(1000.0)
+    d = PaperExp2Stiffness(1).evaluate(ref.t)[:, 0]
+    r0 = initial_guess(model, ref.q[:, 0], ref.qd[:, 0], ref.qdd[:, 0], d)
+    sigma, A, B = linearize(model, ref.q[:, 0], r0, d)
+    R = 3.0
+    S = riccati(ref.t, A, B, Q, R)
+    dt = ref.dt
+    dS = (-S[4:] + 8 * S[3:-1] - 8 * S[1:-3] + S[:-4]) / (12 * dt)     # 4th-order central difference
+    Sk, Ak, Bk = S[2:-2], A[2:-2], B[2:-2]
+    SB = np.einsum('nij,nj->ni', Sk, Bk)
+    rhs = (-np.einsum('nij,njk->nik', Sk, Ak) - np.einsum('nji,njk->nik', Ak, Sk)
+           + np.einsum('ni,nj->nij', SB, SB) / R - Q)                       # (19)
+    scale = np.abs(rhs).max(axis=0)
+    assert np.max(np.abs(dS - rhs) / scale) < 1e-4
+    assert S.shape == (ref.n_samples, 2, 2) and np.all(S[-1] == 0.0)
+
+
+@pytest.mark.parametrize('d', [0.0, 0.3])
+def test_riccati_converges_to_are_for_constant_sigma(d):
+    """Constant sigma (robot at rest): S(0) -> the algebraic Riccati solution on a long horizon."""
+    spring = QbmoveSpring()
+    m = JointModel(I, BETA, 0.0, spring)
+    ref = MinimumJerk(0.2, 0.2, duration=1.0, hold_after=9.0).sample(200.0)   # q = 0.2 throughout, at rest
+    g = synthesize([m], ref, d, Q, R=2.0)[0]
+    sigma = float(spring.stiffness(0.0, d))
+    np.testing.assert_allclose(g.sigma, sigma)
+    A = np.array([[0.0, 1.0], [-sigma / I, -BETA / I]])
+    B = np.array([[0.0], [sigma / I]])
+    S_are = solve_continuous_are(A, B, Q, np.array([[2.0]]))
+    np.testing.assert_allclose(g.S[0], S_are, rtol=1e-6)
+    np.testing.assert_allclose(g.K_on[0], (B.T @ S_are / 2.0).ravel(), rtol=1e-6)
+
+
+def test_gain_formulas_eq18_and_eq24(model):
+    ref = PaperExp1Ramp().sample(200.0)
+    g = synthesize([model], ref, 0.0, Q, R=3.0, epsilon=0.5)[0]
+    # (24) K_on = sigma / (I R) [S21, S22]
+    np.testing.assert_allclose(g.K_on, (g.sigma / (I * 3.0))[:, None] * g.S[:, 1, :], rtol=1e-13)
+    # (24) K_off = (1 + eps) I / sigma [|S21| / |S22|, 1]
+    n = slice(0, -1)
+    np.testing.assert_allclose(g.K_doff, 1.5 * I / g.sigma, rtol=1e-13)
+    np.testing.assert_allclose(g.K_poff[n], np.abs(g.S[n, 1, 0]) / np.abs(g.S[n, 1, 1]) * g.K_doff[n], rtol=1e-12)
+    # same P/D balance as K_on
+    np.testing.assert_allclose(g.K_poff[n] / g.K_doff[n], np.abs(g.K_pon[n]) / np.abs(g.K_don[n]), rtol=1e-10)
+    # terminal 0/0 of (23): S ~ Q tau + O(tau^2) (tau = t_f - t), so |S21|/|S22| -> |Q12|/Q22 = 0 at t_f and
+    # ~ |Q11 - sigma Q22 / I| tau / (2 Q22) one step before
+    assert g.K_poff[-1] == 0.0
+    expected = abs(Q[0, 0] - g.sigma[-1] * Q[1, 1] / I) * ref.dt / (2 * Q[1, 1])
+    assert g.K_poff[-2] / g.K_doff[-2] == pytest.approx(expected, rel=0.05)
+    np.testing.assert_allclose(np.einsum('ni,ni->n', g.K_off, g.B), 1.5, rtol=1e-13)      # (42)
+    assert g.delta == pytest.approx(np.max(g.sigma * np.abs(g.K_pon)))
+    assert g.cond16 == pytest.approx(1 / (1 + np.einsum('ni,ni->n', g.K_on, g.B)))
+
+
+def test_nondiagonal_Q_terminal_ratio(model):
+    Qn = np.array([[1.0, 0.02], [0.02, 0.01]])
+    ref = PaperExp1Ramp().sample(200.0)
+    g = synthesize([model], ref, 0.0, Qn, R=1.0)[0]
+    ratio = g.K_poff / g.K_doff
+    assert ratio[-1] == pytest.approx(2.0)                 # |Q12| / Q22
+    # continuous with the Taylor expansion of S near t_f
+    q11, q12, q22 = Qn[0, 0], Qn[0, 1], Qn[1, 1]
+    c = q11 - g.sigma[-1] * q22 / I - BETA * q12 / I        # S12 ~ q12 tau + c tau^2 / 2
+    e = q12 - BETA * q22 / I                                 # S22 ~ q22 tau + e tau^2
+    expected = q12 / q22 + (c / 2 - q12 * e / q22) * ref.dt / q22
+    assert ratio[-2] == pytest.approx(expected, rel=0.01)
+
+
+def test_initial_guess_solves_eq11(model):
+    m = JointModel(I, BETA, 0.05, QbmoveSpring())
+    ref = PaperExp2Cosine(1).sample(200.0)
+    d = 0.1 + 0.05 * np.sin(ref.t)
+    q, qd, qdd = ref.q[:, 0], ref.qd[:, 0], ref.qdd[:, 0]
+    r0 = initial_guess(m, q, qd, qdd, d)
+    lhs = -m.spring.torque(q - r0, d)                       # (11)
+    np.testing.assert_allclose(lhs, I * qdd + BETA * qd + 0.05, rtol=1e-12, atol=1e-14)
+    lin = JointModel(I, BETA, 0.0, LinearSpring(2.0))
+    np.testing.assert_allclose(initial_guess(lin, q, qd, qdd, 0.0), q + (I * qdd + BETA * qd) / 2.0, rtol=1e-12)
+
+
+def test_infeasible_trajectory_names_joint_time_and_torques():
+    m = JointModel(I, BETA, 0.0, QbmoveSpring())
+    ref = PaperExp2Cosine(2).sample(200.0)
+    heavy = JointModel(I, BETA, 6.0, QbmoveSpring())             # 6 N m load > 5.25 N m at d = 0
+    with pytest.raises(InfeasibleTrajectoryError, match=r'joint elbow: at t = 0 s the trajectory needs a spring '
+                                                        r'torque of 5\.99\d N m, but .* at most 5\.2\d+ N m'):
+        synthesize([m, heavy], ref, 0.0, Q, R=1.0, joint_names=['shoulder', 'elbow'])
+
+
+# ------------------------------------------------------------------------------------------- delta -> R
+def test_delta_decreases_with_R(model):
+    ref = PaperExp1Ramp().sample(200.0)
+    deltas = [synthesize([model], ref, 0.0, Q, R=R)[0].delta for R in (0.1, 0.5, 1, 3, 10, 100)]
+    assert all(a > b for a, b in zip(deltas, deltas[1:]))
+
+
+@pytest.mark.parametrize('budget', [0.6, 0.1, 2.0])
+def test_R_from_delta_budget_is_feasible_and_tight(model, budget):
+    ref = PaperExp2Cosine(3).sample(100.0)
+    d = PaperExp2Stiffness(3).evaluate(ref.t)
+    gains = synthesize([model] * 3, ref, d, Q, delta=budget)
+    R = gains[0].R
+    assert all(g.R == R for g in gains)                              # one R for all joints (paper)
+    assert max(g.delta for g in gains) <= budget
+    tighter = synthesize([model] * 3, ref, d, Q, R=0.98 * R)
+    assert max(g.delta for g in tighter) > budget
+    assert R_for_delta(ref, [model] * 3, d, Q, budget) == pytest.approx(R)
+
+
+def test_exp2_budget_06_gives_R_of_paper_order(model):
+    """Paper: delta 0.6 N m/rad 'resulting in R = 3' (with their unpublished d profiles; ours are stand-ins)."""
+    ref = PaperExp2Cosine(1).sample(100.0)
+    d = PaperExp2Stiffness(1).evaluate(ref.t)
+    g = synthesize_joint(model, ref, d[:, 0], Q, delta=0.6)
+    assert 0.3 < g.R < 10.0 and g.delta <= 0.6
+
+
+# ------------------------------------------------------------------------------------------- validation
+@pytest.mark.parametrize('kwargs, message', [
+    ({'R': -1.0}, r'R: must be finite and > 0, got -1\.0'),
+    ({'R': 0.0}, r'R: must be finite and > 0'),
+    ({'R': float('inf')}, r'R: must be finite and > 0'),
+    ({'delta': -0.1}, r'delta: must be finite and > 0'),
+    ({'R': 1.0, 'delta': 0.5}, r'R / delta: give exactly one'),
+    ({}, r'R / delta: give exactly one'),
+    ({'R': 1.0, 'epsilon': 1.0}, r'epsilon: must be finite and in \[0, 1\), got 1\.0'),
+    ({'R': 1.0, 'epsilon': -0.1}, r'epsilon: must be finite and in \[0, 1\)'),
+    ({'R': 1.0, 'Q': [[1.0, 0.0], [0.5, 1.0]]}, r'Q: must be symmetric'),
+    ({'R': 1.0, 'Q': [1.0, -0.01]}, r'Q: must be positive definite'),
+    ({'R': 1.0, 'Q': [[1.0, 2.0], [2.0, 1.0]]}, r'Q: must be positive definite'),
+    ({'R': 1.0, 'Q': [1.0, 2.0, 3.0]}, r'Q: must be \[q11, q22\] or a finite 2x2 matrix'),
+])
+def test_bad_inputs_raise_config_error(model, kwargs, message):
+    ref = PaperExp1Ramp().sample(50.0)
+    kwargs.setdefault('Q', Q)
+    with pytest.raises(ConfigError, match=message):
+        synthesize([model], ref, 0.0, **kwargs)
+
+
+@pytest.mark.parametrize('args, message', [
+    ((0.0, 0.02, 0.0), r'model\.inertia: must be finite and > 0, got 0\.0'),
+    ((-1.0, 0.02, 0.0), r'model\.inertia: must be finite and > 0'),
+    ((0.005, -0.1, 0.0), r'model\.damping: must be finite and >= 0, got -0\.1'),
+    ((0.005, 0.02, float('nan')), r'model\.load_torque: must be finite'),
+])
+def test_bad_model_raises_config_error(args, message):
+    with pytest.raises(ConfigError, match=message):
+        JointModel(*args, spring=QbmoveSpring())
+    with pytest.raises(ConfigError, match='model.spring'):
+        JointModel(0.005, 0.02, 0.0, spring='qbmove')
+
+
+def test_model_count_mismatch(model):
+    with pytest.raises(ConfigError, match=r'models: need one JointModel per joint \(2\), got 1'):
+        synthesize([model], PaperExp2Cosine(2).sample(50.0), 0.0, Q, R=1.0)

@@ -56,7 +56,7 @@ def setup_env(quiet: bool = True) -> Path:
     subprocess.run([str(py), '-m', 'pip', 'install', *q, '--disable-pip-version-check',
                     '-r', str(REQUIREMENTS)], check=True)
     subprocess.run([str(py), '-m', 'pip', 'install', *q, '--disable-pip-version-check',
-                    '--no-deps', '--no-build-isolation', '-e', str(ROOT)], check=True)
+                    '--no-deps', '--no-build-isolation', '--use-pep517', '-e', str(ROOT)], check=True)
     STAMP.write_text(digest + '\n')
     return py
 

@@ -702,14 +702,14 @@ class SimulatedRobot:
         a = np.asarray(x, dtype=float).reshape(-1) if np.ndim(x) else np.full(self.n_joints, float(x))
         if a.shape != (self.n_joints,):
             raise ConfigError(f'{name}: expected {self.n_joints} values (one per joint), got {a.size}')
-        if not np.all(np.isfinite(a)):
+        if not math.isfinite(float(a.sum())):     # one reduction: NaN/inf anywhere makes the sum non-finite
             raise ConfigError(f'{name}: must be finite, got {a.tolist()}')
         return a
 
     def _check_d(self, d) -> np.ndarray:
         d = self._vec('d', d)
         dmax = self.config.d_max
-        if np.any(d < 0.0) or np.any(d > dmax + 1e-12):
+        if d.min() < 0.0 or d.max() > dmax + 1e-12:
             raise ConfigError(f'd: must be in [0, d_max={dmax:g}] rad for every joint, got {d.tolist()}')
         return d
 
@@ -762,8 +762,10 @@ class SimulatedRobot:
         r = self._vec('r', r)
         d = self._check_d(d)
         lo, hi = self.config.position_limits
-        self._ref1[:] = np.clip(r + d, lo, hi).tolist()
-        self._ref2[:] = np.clip(r - d, lo, hi).tolist()
+        # plain floats: this runs every control period of a real-time driver
+        for k, (rk, dk) in enumerate(zip(r.tolist(), d.tolist())):
+            self._ref1[k] = min(hi, max(lo, rk + dk))
+            self._ref2[k] = min(hi, max(lo, rk - dk))
         self._cmd_d = d
         if self.config.servo_time_constant == 0.0 and self.config.servo_velocity_limit == 0.0:
             self._th1[:] = self._ref1
@@ -929,10 +931,11 @@ class SimulatedRobot:
         cur = np.empty((self.n_joints, 2))
         kt = self.config.motor_torque_constant
         for i, s in enumerate(self.springs):
-            tau[i] = float(s.torque(q[i] - r[i], d[i]))
+            qi = float(q[i])
+            tau[i] = s.torque_scalar(qi - float(r[i]), float(d[i]))
             # antagonistic split tau(phi, d) = [tau(q - theta1, 0) + tau(q - theta2, 0)] / 2 (exact for (25))
-            cur[i, 0] = -0.5 * float(s.torque(q[i] - th1[i], 0.0)) / kt
-            cur[i, 1] = -0.5 * float(s.torque(q[i] - th2[i], 0.0)) / kt
+            cur[i, 0] = -0.5 * s.torque_scalar(qi - float(th1[i]), 0.0) / kt
+            cur[i, 1] = -0.5 * s.torque_scalar(qi - float(th2[i]), 0.0) / kt
         return Measurement(time=self.time, q=self._sense(q), qd_true=self.qd, theta1=self._sense(th1),
                            theta2=self._sense(th2), tau=tau, motor_current=cur,
                            contact_force=float(self.contact_force()))

@@ -1,0 +1,327 @@
+"""DDS timing of the sim driver <-> controller loop (3 joints at 200, 500, 1000 Hz).
+
+Starts the real ``sim_driver`` executable as its own process (both loop modes: ``thread`` =
+absolute-deadline loop in a dedicated thread, ``timer`` = rclpy timer in the executor) and either
+
+* ``--controller echo``: in this process, a minimal echo controller that answers every
+  ``joint_states`` message with a ``command`` (hold the measured position, stiffness 0) stamped with
+  the state's stamp, or
+* ``--controller real``: the real ``controller`` executable (its own process) running one ILC trial
+  (3-joint minimum-jerk motion) at ``control_rate`` = the driver rate; its commands carry the time
+  they were computed, so "latency" is then controller publish -> driver arrival.
+
+Printed per case:
+
+* driver rate: achieved cycle rate of the driver loop and its period jitter |T - 1/rate| p50/p99
+  (from the driver's own ~/timing report over the measuring window);
+* rx rate: echo: joint_states rate seen by the controller; real: command rate arriving at the driver;
+* latency (echo): joint_state stamp (measurement time) -> command arrival at the driver, p50/p99,
+  i.e. the full driver -> controller -> driver path through DDS (same host, loopback);
+  (real): controller publish stamp -> arrival at the driver.
+
+Usage: ``.venv/bin/python bench/bench_dds_timing.py [--controller echo|real|both] [--duration 1.5]
+[--rates 200 500 1000] [--modes thread timer] [--real-modes thread] [--repeat N]``
+(default: everything once, about 55 s).  The goal reported at the end: at 500 Hz the achieved
+rate is within 1 % of the target; on a shared machine use ``--repeat 5`` and read the medians.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+
+import rclpy  # noqa: E402
+from rclpy.context import Context  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue  # noqa: E402
+from rcl_interfaces.srv import SetParameters  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from std_msgs.msg import String  # noqa: E402
+
+from soft_ilc_ros.driver.core import joint_names  # noqa: E402
+
+JOINTS = ['qbmove1', 'qbmove2', 'qbmove3']
+
+
+def driver_params_file(directory: Path) -> Path:
+    """sim_driver section for a 3-joint chain (defaults of RobotConfig otherwise)."""
+    path = directory / 'bench_dds.yaml'
+    path.write_text('/**/sim_driver:\n  ros__parameters:\n'   # '/**/': matches the node in any namespace
+                    f'    joints: [{", ".join(JOINTS)}]\n'
+                    '    initial_position: [0.0, 0.0, 0.0]\n'
+                    '    command_timeout: 1.0\n')
+    return path
+
+
+class EchoController:
+    """Answers each joint_states with a command carrying the state's stamp (measures rx rate)."""
+
+    def __init__(self, node):
+        self.node = node
+        self.names = []
+        for j in JOINTS:
+            jn = joint_names(j)
+            self.names += [jn.shaft, jn.stiffness]
+        self.shaft_idx = None
+        self.pub = node.create_publisher(JointState, 'command', 10)
+        node.create_subscription(JointState, 'joint_states', self.on_state, 10)
+        node.create_subscription(String, 'sim_driver/timing', self.on_timing, 10)
+        self.count = 0
+        self.timing = []
+
+    def on_state(self, msg: JointState) -> None:
+        if self.shaft_idx is None:
+            self.shaft_idx = [list(msg.name).index(joint_names(j).shaft) for j in JOINTS]   # fixed layout
+        self.count += 1
+        cmd = JointState()
+        cmd.header.stamp = msg.header.stamp
+        cmd.name = self.names
+        pos = []
+        for i in self.shaft_idx:
+            pos += [msg.position[i], 0.0]
+        cmd.position = pos
+        self.pub.publish(cmd)
+
+    def on_timing(self, msg: String) -> None:
+        self.timing.append(json.loads(msg.data))
+
+
+def set_double(node, service, name, value, timeout=5.0) -> None:
+    client = node.create_client(SetParameters, service)
+    if not client.wait_for_service(timeout_sec=timeout):
+        raise RuntimeError(f'{service} not available')
+    req = SetParameters.Request()
+    req.parameters = [ParameterMsg(name=name, value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE,
+                                                                   double_value=float(value)))]
+    fut = client.call_async(req)
+    t_end = time.monotonic() + timeout
+    while not fut.done() and time.monotonic() < t_end:
+        time.sleep(0.01)
+    if not fut.done() or not fut.result().results[0].successful:
+        raise RuntimeError(f'setting {name} on {service} failed')
+    node.destroy_client(client)
+
+
+def run_case(rate: float, mode: str, duration: float, params: Path, domain: int) -> dict:
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONPATH=str(ROOT))
+    ns = f'/bench_dds_{os.getpid()}'          # private namespace: other robots on this domain do not interfere
+    proc = subprocess.Popen(
+        [sys.executable, '-m', 'soft_ilc_ros.nodes.sim_driver_node', '--ros-args', '-r', f'__ns:={ns}',
+         '--params-file', str(params),
+         '-p', f'rate:={rate:.1f}', '-p', f'loop_mode:={mode}', '-p', 'timing_report_period:=30.0',
+         '--log-level', 'warn'],
+        env=env, cwd=str(ROOT), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    node = rclpy.create_node('bench_echo_controller', namespace=ns, context=ctx)
+    echo = EchoController(node)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    spinner = threading.Thread(target=ex.spin, daemon=True)
+    spinner.start()
+    try:
+        t_end = time.monotonic() + 20.0
+        while echo.count < 50 and time.monotonic() < t_end:      # discovery + warm-up
+            if proc.poll() is not None:
+                raise RuntimeError(f'sim_driver exited: {proc.stdout.read()}')
+            time.sleep(0.05)
+        if echo.count < 50:
+            raise RuntimeError('no joint_states from sim_driver')
+        time.sleep(0.5)
+        # restart the driver's statistics: the next ~/timing report covers exactly this window
+        set_double(node, f'{ns}/sim_driver/set_parameters', 'timing_report_period', duration)
+        n0, t0 = echo.count, time.monotonic()
+        n_reports = len(echo.timing)
+        while len(echo.timing) == n_reports and time.monotonic() < t0 + duration + 10.0:
+            time.sleep(0.02)
+        n1, t1 = echo.count, time.monotonic()
+        if len(echo.timing) == n_reports:
+            raise RuntimeError('no ~/timing report from sim_driver')
+        rep = echo.timing[-1]
+        rep['rx_rate_hz'] = (n1 - n0) / (t1 - t0)
+        return rep
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+        proc.terminate()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+
+
+def real_params_file(directory: Path, rate: float, window: float) -> Path:
+    """controller + sim_driver sections: 3 joints, one minimum-jerk trial of ``window`` s at ``rate``."""
+    path = directory / f'bench_real_{int(rate)}.yaml'
+    joints = ', '.join(JOINTS)
+    path.write_text(f"""/**/controller:
+  ros__parameters:
+    joints: [{joints}]
+    model: {{inertia: [0.005], damping: [0.02], load_torque: [0.0], spring: qbmove}}
+    Q: [1.0, 0.01]
+    R: 1.0
+    control_rate: {rate:.1f}
+    trajectory: {{type: min_jerk, duration: {window:.3f}, start: [0.0], goal: [0.3]}}
+    stiffness: {{type: constant, value: [0.0]}}
+    homing_time: 0.3
+    settle_time: 0.2
+    auto_update: false
+    record: false
+    storage_dir: {str(directory / 'store')}
+/**/sim_driver:
+  ros__parameters:
+    joints: [{joints}]
+    initial_position: [0.0, 0.0, 0.0]
+    command_timeout: 1.0
+""")
+    return path
+
+
+def run_real_case(rate: float, mode: str, duration: float, tmp: Path, domain: int) -> dict:
+    from std_srvs.srv import Trigger
+
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONPATH=str(ROOT))
+    ns = f'/bench_dds_{os.getpid()}'
+    trial = duration + 1.0                      # the window sits inside the trial
+    params = real_params_file(tmp, rate, trial)
+    common = ['--ros-args', '-r', f'__ns:={ns}', '--params-file', str(params), '--log-level', 'warn']
+    driver = subprocess.Popen([sys.executable, '-m', 'soft_ilc_ros.nodes.sim_driver_node', *common,
+                               '-p', f'rate:={rate:.1f}', '-p', f'loop_mode:={mode}',
+                               '-p', 'timing_report_period:=60.0'],
+                              env=env, cwd=str(ROOT), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    ctrl = subprocess.Popen([sys.executable, '-m', 'soft_ilc_ros.nodes.controller_node', *common],
+                            env=env, cwd=str(ROOT), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    node = rclpy.create_node('bench_observer', namespace=ns, context=ctx)
+    timing = []
+    node.create_subscription(String, 'sim_driver/timing', lambda m: timing.append(json.loads(m.data)), 10)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    spinner = threading.Thread(target=ex.spin, daemon=True)
+    spinner.start()
+    try:
+        client = node.create_client(Trigger, f'{ns}/controller/run_trial')
+        t_end = time.monotonic() + 60.0
+        while not client.wait_for_service(timeout_sec=0.2):
+            for p, what in ((driver, 'sim_driver'), (ctrl, 'controller')):
+                if p.poll() is not None:
+                    raise RuntimeError(f'{what} exited: {p.stdout.read()}')
+            if time.monotonic() > t_end:
+                raise RuntimeError('controller ~/run_trial not available')
+        while (node.count_publishers(f'{ns}/joint_states') < 1 or node.count_subscribers(f'{ns}/joint_states') < 1
+               or node.count_subscribers(f'{ns}/command') < 1):
+            if time.monotonic() > t_end:
+                raise RuntimeError('driver and controller did not discover each other')
+            time.sleep(0.1)
+        time.sleep(1.0)                          # let the controller receive a few states
+        fut = client.call_async(Trigger.Request())
+        time.sleep(0.3 + 0.2 + 0.5)             # homing + settle + 0.5 s into the trial
+        if fut.done() and not fut.result().success:
+            raise RuntimeError(f'run_trial failed at once: {fut.result().message}')
+        n_reports = len(timing)
+        set_double(node, f'{ns}/sim_driver/set_parameters', 'timing_report_period', duration)
+        while len(timing) == n_reports and time.monotonic() < t_end + duration + 10.0:
+            time.sleep(0.02)
+        if len(timing) == n_reports:
+            raise RuntimeError('no ~/timing report from sim_driver')
+        rep = timing[-1]
+        t_wait = time.monotonic() + 30.0
+        while not fut.done() and time.monotonic() < t_wait:
+            time.sleep(0.05)
+        reply = json.loads(fut.result().message) if fut.done() else {'error': 'no reply'}
+        rep['trial'] = reply
+        rep['rx_rate_hz'] = rep.get('command_latency_n', 0) / duration
+        return rep
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+        for p in (ctrl, driver):
+            p.terminate()
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--controller', choices=['echo', 'real', 'both'], default='both')
+    ap.add_argument('--duration', type=float, default=1.5, help='measuring window per case (s)')
+    ap.add_argument('--rates', type=float, nargs='+', default=[200.0, 500.0, 1000.0])
+    ap.add_argument('--modes', nargs='+', default=['thread', 'timer'], choices=['thread', 'timer'],
+                    help='driver loop modes (echo controller)')
+    ap.add_argument('--real-modes', nargs='+', default=['thread'], choices=['thread', 'timer'],
+                    help='driver loop modes with the real controller')
+    ap.add_argument('--repeat', type=int, default=1, help='run every case this many times (interleaved)')
+    ap.add_argument('--domain', type=int, default=int(os.environ.get('ROS_DOMAIN_ID', '0') or 0) or 42)
+    args = ap.parse_args(argv)
+    results = []
+    with tempfile.TemporaryDirectory() as tmp:
+        params = driver_params_file(Path(tmp))
+        kinds = ['echo', 'real'] if args.controller == 'both' else [args.controller]
+        for kind in kinds * max(1, args.repeat):
+            for mode in (args.modes if kind == 'echo' else args.real_modes):
+                for rate in args.rates:
+                    if kind == 'echo':
+                        rep = run_case(rate, mode, args.duration, params, args.domain)
+                    else:
+                        rep = run_real_case(rate, mode, args.duration, Path(tmp), args.domain)
+                    results.append((kind, mode, rate, rep))
+                    print(f'  done: {kind} {mode:6s} {rate:6.0f} Hz', file=sys.stderr, flush=True)
+    print(f'\nsim_driver <-> controller over DDS (loopback), {len(JOINTS)} joints, '
+          f'{args.duration:g} s window per case, {os.cpu_count()} CPUs, load average '
+          f'{os.getloadavg()[0]:.1f} at the end')
+    hdr = (f'{"ctrl":5s}{"loop":7s}{"target":>8s}{"driver":>9s}{"err":>8s}{"jit p50":>9s}{"jit p99":>9s}'
+           f'{"overrun":>8s}{"rx rate":>9s}{"lat p50":>9s}{"lat p99":>9s}')
+    print(hdr)
+    print(f'{"":12s}{"Hz":>8s}{"Hz":>9s}{"%":>8s}{"ms":>9s}{"ms":>9s}{"":>8s}{"Hz":>9s}{"ms":>9s}{"ms":>9s}')
+    for kind, mode, rate, rep in results:
+        achieved = rep.get('rate_hz', float('nan'))
+        print(f'{kind:5s}{mode:7s}{rate:8.0f}{achieved:9.1f}{100 * (achieved - rate) / rate:8.2f}'
+              f'{rep.get("jitter_p50_ms", float("nan")):9.3f}{rep.get("jitter_p99_ms", float("nan")):9.3f}'
+              f'{rep.get("overruns", 0):8d}{rep["rx_rate_hz"]:9.1f}'
+              f'{rep.get("command_latency_p50_ms", float("nan")):9.3f}'
+              f'{rep.get("command_latency_p99_ms", float("nan")):9.3f}')
+    if args.repeat > 1:
+        import statistics
+        print(f'median over {args.repeat} runs of the achieved driver rate:')
+        seen = []
+        for kind, mode, rate, _ in results:
+            if (kind, mode, rate) in seen:
+                continue
+            seen.append((kind, mode, rate))
+            rates = [r.get('rate_hz', float('nan')) for k, m, t, r in results if (k, m, t) == (kind, mode, rate)]
+            med = statistics.median(rates)
+            print(f'  {kind:5s}{mode:7s}{rate:6.0f} Hz: median {med:7.1f} Hz ({100 * (med - rate) / rate:+.2f} %), '
+                  f'runs within 1 %: {sum(abs(x - rate) <= 0.01 * rate for x in rates)}/{len(rates)}')
+    print('latency: echo = joint_state stamp -> command at the driver (round trip); '
+          'real = controller publish -> driver')
+    for kind, mode, rate, rep in results:
+        trial = rep.get('trial', {})
+        if kind == 'real':
+            if 'error' in trial or trial.get('aborted'):
+                print(f'  real {mode} {rate:.0f} Hz: trial NOT completed: {trial.get("error") or trial.get("reason")}')
+            else:
+                print(f'  real {mode} {rate:.0f} Hz: trial {trial.get("k")} completed, E = {trial.get("E", float("nan")):.4f} rad')
+        if rate == 500.0 and args.repeat <= 1:
+            err = abs(rep.get('rate_hz', 0.0) - rate) / rate
+            print(f'goal (500 Hz achieved within 1 %), {kind} controller, {mode} loop: '
+                  f'{"met" if err <= 0.01 else "NOT met"} ({100 * err:.2f} %)')
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,305 @@
+"""Simulated qbmove chain behind exactly the driver interface of the real hardware.
+
+Topics (relative names; a namespace places a whole robot):
+
+* publishes ``joint_states`` (sensor_msgs/JointState) at ``rate``, stamped with the time of the
+  measurement: per device ``D_shaft_joint`` (q, q', effort = elastic torque tau [N m]),
+  ``D_motor_1_joint`` / ``D_motor_2_joint`` (theta1/2, effort = motor current [A]).  Positions
+  carry the robot's quantization/noise (RobotConfig); velocities are estimated from them like a
+  real driver would (finite difference, exponential smoothing with weight ``velocity_smoothing``
+  of the newest difference) or, with ``velocity_source: true``, the model's true shaft velocity;
+* publishes ``contact_wrench`` (geometry_msgs/WrenchStamped, force.x = contact force [N]) when the
+  robot has an obstacle;
+* subscribes ``command`` (sensor_msgs/JointState: ``D_shaft_joint`` = r, ``D_stiffness_virtual_joint`` = d);
+* publishes ``~/timing`` (std_msgs/String, JSON) every ``timing_report_period`` s: achieved rate,
+  period jitter, command latency (now - command stamp) percentiles.
+
+The command gate, hold and timeout logic is :class:`soft_ilc_ros.driver.core.DriverCore`.
+
+Real time: the robot is advanced by the measured elapsed (monotonic) time at each cycle.  With
+``loop_mode: thread`` (default) the cycle runs in a dedicated thread on absolute deadlines
+(``next += period``; sleep until ``next``), which never accumulates drift; ``loop_mode: timer`` uses
+an rclpy timer in the executor instead (see bench/bench_dds_timing.py for the comparison: the
+thread loop holds 500 Hz within 1 %, the timer loop does not on a loaded 2-core machine).  Missed
+deadlines are caught up while at most ``MAX_LATE_PERIODS`` late, otherwise dropped (``overruns``).
+"""
+from __future__ import annotations
+
+import json
+import math
+import sys
+import threading
+import time
+from collections import deque
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import WrenchStamped
+from rclpy.node import Node
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+
+from soft_ilc_ros.driver.core import DriverCore, state_joint_names
+from soft_ilc_ros.errors import ConfigError
+from soft_ilc_ros.nodes.ros_common import (
+    build_joint_state, declare_schema, ns_to_stamp, plain_value, run_node, stamp_to_ns,
+)
+
+NODE_NAME = 'sim_driver'
+#: Largest simulated interval per cycle; a longer stall (debugger, suspended process) is not
+#: integrated in one go but skipped, with a warning.
+MAX_CATCH_UP = 0.25
+#: The thread loop catches up on missed deadlines (cycles run back to back) while it is at most this
+#: many periods late; later than that, the missed cycles are dropped (counted as overruns).
+MAX_LATE_PERIODS = 5
+
+
+class _Stats:
+    """Timing figures of one report window (loop thread writes, the report reads under the lock)."""
+
+    def __init__(self, n: int = 200_000):
+        self.periods = deque(maxlen=n)
+        self.latencies = deque(maxlen=n)
+        self.overruns = 0
+        self.cycles = 0
+        self.t_last = None
+
+    def report(self, nominal: float) -> dict:
+        out = {'cycles': self.cycles, 'overruns': self.overruns}
+        if len(self.periods) >= 2:
+            p = np.asarray(self.periods)
+            jitter = np.abs(p - nominal)
+            out.update(rate_hz=float(1.0 / p.mean()), period_p50_ms=float(np.percentile(p, 50) * 1e3),
+                       jitter_p50_ms=float(np.percentile(jitter, 50) * 1e3),
+                       jitter_p99_ms=float(np.percentile(jitter, 99) * 1e3))
+        if self.latencies:
+            lat = np.asarray(self.latencies)
+            out.update(command_latency_p50_ms=float(np.percentile(lat, 50) * 1e3),
+                       command_latency_p99_ms=float(np.percentile(lat, 99) * 1e3),
+                       command_latency_n=int(lat.size))
+        return out
+
+
+class SimDriverNode(Node):
+    """ROS wrapper of :class:`soft_ilc_ros.sim.robot.SimulatedRobot` + :class:`DriverCore`."""
+
+    def __init__(self, **kwargs):
+        super().__init__(NODE_NAME, **kwargs)
+        from soft_ilc_ros.params import SIM_DRIVER_NODE, SIM_DRIVER_SCHEMA, SimDriverConfig
+        from soft_ilc_ros.sim.robot import SimulatedRobot
+
+        try:
+            self._configure(SIM_DRIVER_SCHEMA, SimDriverConfig, SimulatedRobot)
+        except BaseException:
+            super().destroy_node()       # release the rcl node before the context goes away
+            raise
+        self._node_key = SIM_DRIVER_NODE
+        cfg, rc, n = self.config, self.config.robot, len(self.devices)
+        self._lock = threading.Lock()
+        self._names = state_joint_names(self.devices)
+        self._period = 1.0 / cfg.rate
+        self._velocity_true = cfg.velocity_source == 'true'
+        self._alpha = float(cfg.velocity_smoothing)
+        self._has_obstacle = _obstacle_enabled(rc)
+        self._prev = None            # (time, [q; theta1; theta2]) of the previous measurement
+        self._vel = np.zeros((3, n))
+
+        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+        self._pub_js = self.create_publisher(JointState, 'joint_states', qos)
+        self._pub_wrench = self.create_publisher(WrenchStamped, 'contact_wrench', qos) if self._has_obstacle else None
+        self._pub_timing = self.create_publisher(String, '~/timing', 10)
+        self._sub = self.create_subscription(JointState, 'command', self._on_command, qos)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._report_timer = None
+        self._set_report_period(cfg.timing_report_period)
+
+        self._stop = threading.Event()
+        self._thread = None
+        self._timer = None
+        self._wall_last = time.monotonic()
+        self._tick(time.monotonic())        # publish a first state at once (latches the hold position)
+        if cfg.loop_mode == 'thread':
+            # the loop thread must get the GIL soon after its deadline even while the executor thread
+            # runs Python code (default switch interval: 5 ms = 2.5 periods at 500 Hz)
+            sys.setswitchinterval(min(sys.getswitchinterval(), 0.1 * self._period))
+            self._thread = threading.Thread(target=self._loop, name='sim_driver_loop', daemon=True)
+            self._thread.start()
+        else:
+            self._timer = self.create_timer(self._period, lambda: self._tick(time.monotonic()))
+        self.get_logger().info(
+            f'simulating {n} joint(s) {self.devices} at {cfg.rate:g} Hz ({cfg.loop_mode} loop), '
+            f'command_timeout {cfg.command_timeout:g} s, d_max {rc.d_max}, obstacle '
+            f'{"on" if self._has_obstacle else "off"}')
+
+    def _configure(self, schema, config_cls, robot_cls) -> None:
+        flat = declare_schema(self, schema, extra_prefixes=('robot.',))
+        self.config = cfg = config_cls.from_params(flat)
+        self._flat = flat
+        rc = cfg.robot
+        self.devices = list(cfg.joints)
+        n = len(self.devices)
+        self.robot = robot_cls(rc)
+        q0 = np.asarray(cfg.initial_position if cfg.initial_position else [0.0] * n, dtype=float)
+        self.robot.reset(q0)
+        self.core = DriverCore(self.devices, d_max=rc.d_max, position_limits=rc.position_limits,
+                               command_timeout=cfg.command_timeout)
+
+    # --- parameters ---------------------------------------------------------------------------
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        from soft_ilc_ros.params import validate_params
+
+        merged = dict(self._flat)
+        for p in params:
+            merged[p.name] = plain_value(p.value)
+        try:
+            v = validate_params(self._node_key, {k: x for k, x in merged.items() if not k.startswith('robot.')
+                                                 or k == 'robot.preset'})
+        except ConfigError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        self._flat = merged
+        with self._lock:
+            self.core.command_timeout = float(v['command_timeout'])
+            self._velocity_true = v['velocity_source'] == 'true'
+            self._alpha = float(v['velocity_smoothing'])
+        if any(p.name == 'timing_report_period' for p in params):
+            self._set_report_period(v['timing_report_period'])
+        return SetParametersResult(successful=True)
+
+    def _set_report_period(self, period: float) -> None:
+        """(Re)start the ~/timing reports; the statistics restart too (each report covers one period)."""
+        with self._lock:
+            self._stats = _Stats()
+        if self._report_timer is not None:
+            self.destroy_timer(self._report_timer)
+            self._report_timer = None
+        if period > 0:
+            self._report_timer = self.create_timer(period, self._publish_timing)
+
+    # --- command path (executor thread) -------------------------------------------------------
+    def _on_command(self, msg: JointState) -> None:
+        now = time.monotonic()
+        stamp_ns = stamp_to_ns(msg.header.stamp)
+        with self._lock:
+            outcome = self.core.on_command(msg.name, msg.position, now)
+            if stamp_ns > 0:
+                self._stats.latencies.append((self.get_clock().now().nanoseconds - stamp_ns) * 1e-9)
+        if not outcome.ok:
+            self.get_logger().warning(f'command rejected (nothing applied): {outcome.reason}',
+                                      throttle_duration_sec=1.0)
+        elif outcome.clamped:
+            self.get_logger().warning(f'command clamped to the position limits for {list(outcome.clamped)}',
+                                      throttle_duration_sec=1.0)
+
+    # --- control cycle ------------------------------------------------------------------------
+    def _loop(self) -> None:
+        period = self._period
+        deadline = time.monotonic()
+        while not self._stop.is_set():
+            deadline += period
+            delay = deadline - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            elif delay < -MAX_LATE_PERIODS * period:
+                # far behind (stall, CPU starvation): drop the missed cycles instead of a long burst
+                with self._lock:
+                    self._stats.overruns += 1
+                deadline = time.monotonic()
+            if self._stop.is_set() or not rclpy.ok(context=self.context):
+                break
+            try:
+                self._tick(time.monotonic())
+            except Exception as exc:   # keep the robot alive, but say what happened
+                self.get_logger().error(f'sim cycle failed: {exc!r}', throttle_duration_sec=1.0)
+
+    def _tick(self, now: float) -> None:
+        dt = now - self._wall_last
+        self._wall_last = now
+        if dt > MAX_CATCH_UP:
+            self.get_logger().warning(f'sim loop stalled for {dt:.3f} s; simulating only {MAX_CATCH_UP} s of it',
+                                      throttle_duration_sec=5.0)
+            dt = MAX_CATCH_UP
+        if dt > 0:
+            self.robot.advance(dt)
+        m = self.robot.measure()
+        stamp_ns = self.get_clock().now().nanoseconds
+        q = np.asarray(m.q, dtype=float)
+        th1 = np.asarray(m.theta1, dtype=float)
+        th2 = np.asarray(m.theta2, dtype=float)
+        with self._lock:
+            targets = self.core.step(now, 0.5 * (th1 + th2))   # hold = keep the motors where they are
+            alpha = self._alpha
+            velocity_true = self._velocity_true
+            st = self._stats
+            st.cycles += 1
+            if st.t_last is not None:
+                st.periods.append(now - st.t_last)
+            st.t_last = now
+        self.robot.set_command(targets.r, targets.d)
+        for ev in targets.events:
+            self.get_logger().warning(ev)
+        # velocities: finite difference of the measured positions, exponentially smoothed (as a real driver)
+        pos = np.vstack([q, th1, th2])
+        if self._prev is not None and m.time > self._prev[0]:
+            fd = (pos - self._prev[1]) / (m.time - self._prev[0])
+            self._vel += alpha * (fd - self._vel)
+        self._prev = (m.time, pos)
+        vel = self._vel.copy()
+        if velocity_true:
+            vel[0] = np.asarray(m.qd_true, dtype=float)
+        current = np.asarray(m.motor_current, dtype=float).reshape(len(self.devices), -1)
+        if current.shape[1] == 1:
+            current = np.hstack([current, current])
+        tau = np.asarray(m.tau, dtype=float)
+        position, velocity, effort = [], [], []
+        for i in range(len(self.devices)):
+            position += [q[i], th1[i], th2[i]]
+            velocity += [vel[0, i], vel[1, i], vel[2, i]]
+            effort += [tau[i], current[i, 0], current[i, 1]]
+        self._pub_js.publish(build_joint_state(stamp_ns, self._names, position, velocity, effort))
+        if self._pub_wrench is not None:
+            w = WrenchStamped()
+            w.header.stamp = ns_to_stamp(stamp_ns)
+            w.header.frame_id = 'obstacle'
+            force = float(np.sum(np.asarray(m.contact_force, dtype=float)))
+            w.wrench.force.x = force if math.isfinite(force) else 0.0
+            self._pub_wrench.publish(w)
+
+    def _publish_timing(self) -> None:
+        with self._lock:
+            report = self._stats.report(self._period)
+            report['rejected_commands'] = self.core.rejected_count
+            report['target_rate_hz'] = 1.0 / self._period
+            report['loop_mode'] = self.config.loop_mode
+            last = self._stats.t_last
+            self._stats = _Stats()
+            self._stats.t_last = last
+        self._pub_timing.publish(String(data=json.dumps(report)))
+
+    def timing_report(self) -> dict:
+        """The current ~/timing figures (for in-process benches/tests)."""
+        with self._lock:
+            return self._stats.report(self._period)
+
+    def destroy_node(self):
+        self._stop.set()
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(timeout=2.0)
+        return super().destroy_node()
+
+
+def _obstacle_enabled(rc) -> bool:
+    obstacle = getattr(rc, 'obstacle', None)
+    if obstacle is None:
+        return False
+    return bool(getattr(obstacle, 'enabled', True))
+
+
+def main(args=None) -> int:
+    """Console script ``sim_driver``."""
+    return run_node(SimDriverNode, args=args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -8,7 +8,7 @@ import pytest
 
 PKG = Path(__file__).resolve().parents[2] / 'soft_ilc_ros'
 PURE = ['model', 'ilc', 'sim', 'qbmove', 'driver', 'recording', 'experiment']
-PURE_MODULES = ['errors', 'params', 'cli']
+PURE_MODULES = ['errors', 'params', 'cli', 'atomic']
 FORBIDDEN = ('rclpy', 'soft_ilc_ros.nodes', 'sensor_msgs', 'std_msgs', 'std_srvs',
              'geometry_msgs', 'diagnostic_msgs', 'lifecycle_msgs', 'rosidl_runtime_py')
 

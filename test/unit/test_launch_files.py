@@ -96,5 +96,6 @@ def test_launch_file_builds_existing_nodes(path, monkeypatch):
     default = Path(args['params_file'])
     assert default.is_file(), f'default params file {default} is missing'
     sections = yaml.safe_load(default.read_text())
+    names = {k.rsplit('/', 1)[-1] for k in sections}     # `/**/sim_driver:` matches in any namespace
     for node in nodes:
-        assert node.kwargs['name'] in sections, f'{default.name} has no {node.kwargs["name"]}: section'
+        assert node.kwargs['name'] in names, f'{default.name} has no {node.kwargs["name"]}: section'

@@ -1,0 +1,41 @@
+# Experiment 2 (Sec. IV-B), 2-dof serial chain (Fig. 2c), horizontal: (29) per joint,
+# q_i(t) = (-1)^i pi/12 cos(2t), stiffness inputs 'b' (base) and 'a' (distal) of Fig. 6, R = 3.
+# Decentralized: each joint's controller uses only its own nominal model; the coupling through
+# the chain's inertia is an unmodelled disturbance that the learning compensates.
+#
+#   soft-ilc simulate config/paper_exp2_2dof.yaml --iterations 20
+/**/controller:
+  ros__parameters:
+    joints: [qbmove1, qbmove2]
+    model:
+      inertia: [0.018, 0.005]    # rough step-response estimates (truth ~0.024 / 0.0064 at q = 0)
+      damping: [0.02, 0.02]
+      load_torque: [0.0, 0.0]
+      spring: qbmove
+    Q: [1.0, 0.01]
+    R: 3.0
+    delta: 0.0
+    epsilon: 0.9
+    alpha: 1.0
+    control_rate: 200.0
+    trajectory:
+      type: paper_exp2
+    stiffness:
+      type: paper_exp2
+      profiles: [b, a]
+    velocity_filter_cutoff: 15.0
+    max_iterations: 30
+    settle_time: 1.0
+/**/sim_driver:
+  ros__parameters:
+    joints: [qbmove1, qbmove2]
+    rate: 200.0
+    command_timeout: 0.5
+    robot:
+      preset: exp2_2dof
+      gravity: false
+      damping: [0.026, 0.014]    # truth: the controller assumes 0.02 (beta 23 % / 43 % off)
+      coulomb: [0.005, 0.004]
+      quantization: 0.00019174759848570515
+      servo_time_constant: 0.01
+      servo_velocity_limit: 8.0

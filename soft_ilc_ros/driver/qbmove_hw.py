@@ -1,0 +1,682 @@
+"""qbmove hardware driver logic (no rclpy): settings, the real-time loop, fault handling, recovery.
+
+The ROS node :mod:`soft_ilc_ros.nodes.qbmove_driver_node` maps its lifecycle transitions onto
+:class:`QbmoveHardware` and converts messages; everything that decides lives here.
+
+Lifecycle mapping
+-----------------
+* :meth:`QbmoveHardware.configure` -- open the port, PING every device, read resolutions and
+  position limits (GET_PARAM_LIST) and the max stiffness (GET_INFO);
+* :meth:`QbmoveHardware.activate` -- motors on (verified with GET_ACTIVATE), optional firmware
+  watchdog, start the loop thread;
+* :meth:`QbmoveHardware.deactivate` -- stop the loop, motors off (verified, best effort);
+* :meth:`QbmoveHardware.close` -- motors off if still on, port closed.  Idempotent.
+
+Loop
+----
+A dedicated thread runs at ``rate`` Hz on absolute deadlines of the monotonic clock (missed
+deadlines are skipped and counted as overruns, never caught up in a burst).  Each cycle reads
+every healthy device (GET_MEASUREMENTS + GET_CURRENTS), hands the sample (stamped with the
+mid-point of the read phase) to the publisher, and then writes every healthy device's motor
+references (SET_INPUTS, or SET_INPUTS_ACK with ``use_ack``).  The one lock per port lives in
+the bus layer (:class:`~soft_ilc_ros.qbmove.bus.QbmoveBus`), so get_info and the loop never
+interleave frames.
+
+Faults and recovery (automatic)
+-------------------------------
+* A read that fails after the bus' ``max_repeats`` retries counts as one failed cycle; after
+  ``lost_after`` consecutive failed cycles the device is declared LOST (diagnostics ERROR, log).
+* While any device is LOST every healthy device is held: its motors keep the last references that
+  were sent (no new motion), commands are accepted by the gate but not applied.
+* A LOST device is probed with one short PING, with exponential backoff from
+  ``recovery_interval`` up to ``recovery_interval_max``.  When it answers it is re-activated
+  (ACTIVATE verified with GET_ACTIVATE -- the firmware resets its references to the current motor
+  positions), its velocity estimate is reset and it rejoins the loop.
+* If the port itself breaks (USB adapter unplugged: read/write raise
+  :class:`~soft_ilc_ros.qbmove.errors.QbmoveConnectionError`) every device is LOST and the port is
+  closed; the loop keeps running (publishing nothing) and tries to reopen the port with the same
+  backoff; after reopening, every device goes through the probe + re-activation above.
+* After a recovery, and after activation, each device holds its present motor positions until
+  the first command that arrives afterwards (no jump to a stale command).
+
+Counters (retries, timeouts, lost/corrupted replies) come from the bus and are accumulated over
+port re-openings.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import math
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Sequence
+
+import numpy as np
+
+from soft_ilc_ros.errors import ConfigError, StateError
+from soft_ilc_ros.model.spring import QbmoveSpring
+from soft_ilc_ros.qbmove.bus import DeviceCounters, QbmoveBus
+from soft_ilc_ros.qbmove.device import QbmoveDevice
+from soft_ilc_ros.qbmove.errors import QbmoveConnectionError, QbmoveError
+from soft_ilc_ros.qbmove.transport import open_transport
+
+from .core import CommandOutcome, DriverCore, default_device_name, joint_names
+
+_log = logging.getLogger(__name__)
+#: what a broken link raises (the transports wrap OSError / termios.error / SerialException into it)
+PORT_ERRORS = (QbmoveConnectionError,)
+
+BAUD_RATES = (2_000_000, 460_800)
+TRANSPORTS = ('serial', 'can')
+WATCHDOG_MAX_S = 5.0           # firmware: 250 units of 2 cs
+CONFIGURE_TIMEOUT = 0.5        # s per attempt while configuring (GET_PARAM_LIST / GET_INFO are long replies)
+
+#: ROS parameters of the qbmove_driver node (consumed by ros_common.declare_from_schema).
+PARAM_SPECS = (
+    dict(name='transport', default='serial', description="link to the devices: 'serial' (RS-485 via USB) or 'can'"),
+    dict(name='serial_port', default='/dev/ttyUSB0', description='serial device path (or pty / symlink)'),
+    dict(name='baud_rate', default=2_000_000, description='serial baud rate: 2000000 or 460800',
+         min=460_800, max=2_000_000),
+    dict(name='can_interface', default='socketcan', description="python-can interface, e.g. 'socketcan', 'virtual'"),
+    dict(name='can_channel', default='can0', description='python-can channel'),
+    dict(name='device_ids', default=[1], description='qbmove IDs on the chain (1..127, unique)', type='int'),
+    dict(name='device_names', default=[], description="joint-name prefixes per device ('' entries or [] -> qbmove<ID>)",
+         type='str'),
+    dict(name='rate', default=200.0, description='loop rate in Hz (read all, then write all)', min=1.0, max=1000.0),
+    dict(name='max_repeats', default=2, description='extra attempts per request before it counts as failed',
+         min=0, max=10),
+    dict(name='timeout', default=0.01, description='seconds to wait for one reply attempt', min=0.001, max=1.0),
+    dict(name='command_timeout', default=0.5,
+         description='s without command after which a device holds its current position (0 = never)',
+         min=0.0, max=3600.0),
+    dict(name='use_ack', default=False, description='send references with SET_INPUTS_ACK (firmware >= 6.2)'),
+    dict(name='firmware_watchdog', default=0.0,
+         description='firmware watchdog in s (0 = off, max 5): motors stop when the host goes silent',
+         min=0.0, max=WATCHDOG_MAX_S),
+    dict(name='autostart', default=False, description='configure and activate on start-up'),
+    dict(name='lost_after', default=3, description='consecutive failed cycles before a device is declared lost',
+         min=1, max=1000),
+    dict(name='recovery_interval', default=0.2, description='first retry delay (s) of automatic recovery',
+         min=0.01, max=60.0),
+    dict(name='recovery_interval_max', default=2.0, description='largest retry delay (s) of the recovery backoff',
+         min=0.01, max=600.0),
+)
+
+
+def _int(name, value, lo, hi):
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise ConfigError(f'{name}: must be an integer in [{lo}, {hi}], got {value!r}')
+    if not lo <= int(value) <= hi:
+        raise ConfigError(f'{name}: must be in [{lo}, {hi}], got {value!r}')
+    return int(value)
+
+
+def _float(name, value, lo, hi, lo_open=False):
+    if isinstance(value, bool):
+        raise ConfigError(f'{name}: must be a number, got {value!r}')
+    try:
+        v = float(value)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f'{name}: must be a number, got {value!r}') from exc
+    bad = not math.isfinite(v) or v > hi or (v <= lo if lo_open else v < lo)
+    if bad:
+        raise ConfigError(f'{name}: must be in {"(" if lo_open else "["}{lo:g}, {hi:g}], got {value!r}')
+    return v
+
+
+@dataclass(frozen=True)
+class QbmoveDriverSettings:
+    """Validated parameters of the qbmove driver (see :data:`PARAM_SPECS` for meaning and ranges)."""
+
+    device_ids: tuple = (1,)
+    device_names: tuple = ()
+    transport: str = 'serial'
+    serial_port: str = '/dev/ttyUSB0'
+    baud_rate: int = 2_000_000
+    can_interface: str = 'socketcan'
+    can_channel: str = 'can0'
+    rate: float = 200.0
+    max_repeats: int = 2
+    timeout: float = 0.01
+    command_timeout: float = 0.5
+    use_ack: bool = False
+    firmware_watchdog: float = 0.0
+    autostart: bool = False
+    lost_after: int = 3
+    recovery_interval: float = 0.2
+    recovery_interval_max: float = 2.0
+
+    def __post_init__(self):
+        ids = tuple(self.device_ids)
+        if not ids:
+            raise ConfigError('device_ids: at least one device ID in [1, 127] is required, got []')
+        ids = tuple(_int('device_ids', i, 1, 127) for i in ids)
+        if len(set(ids)) != len(ids):
+            raise ConfigError(f'device_ids: IDs must be unique, got {list(ids)}')
+        names = tuple(self.device_names)
+        if names in ((), ('',)):
+            names = ('',) * len(ids)
+        if len(names) != len(ids):
+            raise ConfigError(f'device_names: expected {len(ids)} names (one per device_ids entry) or [], '
+                              f'got {list(names)}')
+        names = tuple(n if n else default_device_name(i) for n, i in zip(names, ids))
+        for n in names:
+            joint_names(n)          # raises ConfigError on spaces / empty
+        if len(set(names)) != len(names):
+            raise ConfigError(f'device_names: names must be unique, got {list(names)}')
+        if self.transport not in TRANSPORTS:
+            raise ConfigError(f'transport: must be one of {list(TRANSPORTS)}, got {self.transport!r}')
+        if self.transport == 'serial' and not self.serial_port:
+            raise ConfigError("serial_port: required with transport 'serial', got ''")
+        if isinstance(self.baud_rate, bool) or self.baud_rate not in BAUD_RATES:
+            raise ConfigError(f'baud_rate: must be one of {list(BAUD_RATES)}, got {self.baud_rate!r}')
+        set_ = object.__setattr__
+        set_(self, 'device_ids', ids)
+        set_(self, 'device_names', names)
+        set_(self, 'rate', _float('rate', self.rate, 0.0, 1000.0, lo_open=True))
+        set_(self, 'max_repeats', _int('max_repeats', self.max_repeats, 0, 10))
+        set_(self, 'timeout', _float('timeout', self.timeout, 0.0, 1.0, lo_open=True))
+        set_(self, 'command_timeout', _float('command_timeout', self.command_timeout, 0.0, 3600.0))
+        set_(self, 'firmware_watchdog', _float('firmware_watchdog', self.firmware_watchdog, 0.0, WATCHDOG_MAX_S))
+        set_(self, 'lost_after', _int('lost_after', self.lost_after, 1, 1000))
+        set_(self, 'recovery_interval', _float('recovery_interval', self.recovery_interval, 0.0, 60.0, True))
+        set_(self, 'recovery_interval_max', _float('recovery_interval_max', self.recovery_interval_max,
+                                                   self.recovery_interval, 600.0))
+        for b in ('use_ack', 'autostart'):
+            if not isinstance(getattr(self, b), (bool, np.bool_)):
+                raise ConfigError(f'{b}: must be true or false, got {getattr(self, b)!r}')
+
+    @classmethod
+    def from_params(cls, params: dict) -> 'QbmoveDriverSettings':
+        """Build from a flat ``{name: value}`` dict (ROS parameters); unknown names are rejected."""
+        known = {s['name'] for s in PARAM_SPECS}
+        unknown = sorted(set(params) - known)
+        if unknown:
+            raise ConfigError(f'qbmove_driver: unknown parameter(s) {unknown}; known: {sorted(known)}')
+        kw = dict(params)
+        for k in ('device_ids', 'device_names'):
+            if k in kw:
+                kw[k] = tuple(kw[k])
+        return cls(**kw)
+
+    @property
+    def port_name(self) -> str:
+        return self.serial_port if self.transport == 'serial' else f'{self.can_interface}:{self.can_channel}'
+
+
+# ------------------------------------------------------------------------------------ health
+OK, LOST = 'ok', 'lost'
+
+
+@dataclass
+class DeviceHealth:
+    """Fault bookkeeping of one device."""
+
+    name: str
+    device_id: int
+    state: str = OK
+    failed_cycles: int = 0          # consecutive
+    failed_cycles_total: int = 0
+    cycles_ok: int = 0
+    losses: int = 0
+    recoveries: int = 0
+    last_error: str = ''
+    lost_since: float | None = None
+    next_probe: float = 0.0
+    backoff: float = 0.0
+    last_warning: float = -math.inf
+
+
+@dataclass
+class Sample:
+    """One cycle's measurements of the devices read successfully (joint order as published)."""
+
+    stamp: float                    # monotonic s (mid-point of the read phase)
+    names: list = field(default_factory=list)
+    position: list = field(default_factory=list)
+    velocity: list = field(default_factory=list)
+    effort: list = field(default_factory=list)
+
+
+@dataclass
+class DiagStatus:
+    """Diagnostics of one item (level 0 OK, 1 WARN, 2 ERROR), values as strings."""
+
+    name: str
+    level: int
+    message: str
+    hardware_id: str = ''
+    values: dict = field(default_factory=dict)
+
+
+class QbmoveHardware:
+    """The qbmove devices of one port, driven in a loop thread.
+
+    Parameters
+    ----------
+    settings : QbmoveDriverSettings
+    spring : ElasticTransmission, optional
+        Model of the elastic transmission for the published effort (default :class:`QbmoveSpring`).
+    transport_factory : callable, optional
+        ``f(settings) -> Transport``; default opens ``settings.transport`` with
+        :func:`~soft_ilc_ros.qbmove.transport.open_transport`.
+    logger : object with ``info/warning/error`` methods, optional
+    clock : callable, optional
+        Monotonic clock (s).
+    """
+
+    def __init__(self, settings: QbmoveDriverSettings, spring=None, transport_factory=None, logger=None,
+                 clock=time.monotonic):
+        self.settings = settings
+        self.spring = spring if spring is not None else QbmoveSpring()
+        self._factory = transport_factory or self._open_transport
+        self.log = logger or _log
+        self.clock = clock
+        self.devices: list[QbmoveDevice] = []
+        self.health = [DeviceHealth(n, i) for n, i in zip(settings.device_names, settings.device_ids)]
+        self.core: DriverCore | None = None
+        self.bus: QbmoveBus | None = None
+        self.port_ok = False
+        self.port_losses = 0
+        self.port_reopens = 0
+        self.active = False
+        self.fatal: BaseException | None = None
+        self._cmd_lock = threading.Lock()      # core + hold state (command callback vs loop thread)
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._publish: Callable[[Sample], None] | None = None
+        n = len(settings.device_ids)
+        self._hold = np.ones(n, dtype=bool)    # hold present motor refs until a new command arrives
+        self._hold_rd = np.zeros((n, 2))       # (r, d) held while _hold / held mode
+        self._sent_rd = np.full((n, 2), np.nan)
+        self._counter_base = {i: DeviceCounters() for i in settings.device_ids}
+        self._port_next_probe = 0.0
+        self._port_backoff = settings.recovery_interval
+        self._port_error = ''
+        # loop statistics
+        self.cycles = 0
+        self.overruns = 0
+        self.max_cycle_time = 0.0
+        self._win_t0 = None
+        self._win_cycles = 0
+        self.achieved_rate = 0.0
+
+    # ------------------------------------------------------------------ port
+    def _open_transport(self, s: QbmoveDriverSettings):
+        if s.transport == 'serial':
+            return open_transport('serial', port=s.serial_port, baud=s.baud_rate)
+        return open_transport('can', can_interface=s.can_interface, can_channel=s.can_channel)
+
+    def _open_bus(self) -> QbmoveBus:
+        transport = self._factory(self.settings)
+        return QbmoveBus(transport, timeout=self.settings.timeout, max_repeats=self.settings.max_repeats)
+
+    def _drop_bus(self) -> None:
+        bus, self.bus = self.bus, None
+        self.port_ok = False
+        if bus is None:
+            return
+        for i in self.settings.device_ids:          # keep the counters across re-openings
+            base, live = self._counter_base[i], bus.counters(i)
+            for k, v in live.as_dict().items():
+                setattr(base, k, getattr(base, k) + v)
+        try:
+            bus.close()
+        except Exception as exc:  # noqa: BLE001 - closing a broken port is best effort
+            self.log.warning(f'closing {self.settings.port_name} failed: {exc}')
+
+    def counters(self, device_id: int) -> dict:
+        """Accumulated bus counters of ``device_id`` (over every port opening)."""
+        out = self._counter_base[device_id].as_dict()
+        if self.bus is not None:
+            for k, v in self.bus.counters(device_id).as_dict().items():
+                out[k] += v
+        return out
+
+    # ------------------------------------------------------------------ lifecycle
+    def configure(self) -> None:
+        """Open the port, PING every device, read its parameters and info.  Raises QbmoveError."""
+        s = self.settings
+        self.bus = self._open_bus()
+        self.port_ok = True
+        self.bus.timeout = max(s.timeout, CONFIGURE_TIMEOUT)     # long raw replies (1205-byte table, info text)
+        try:
+            self.devices = []
+            for name, dev_id in zip(s.device_names, s.device_ids):
+                dev = QbmoveDevice(self.bus, dev_id, use_ack=s.use_ack, clock=self.clock)
+                try:
+                    dev.ping()
+                    dev.configure()
+                except QbmoveError as exc:
+                    raise type(exc)(f'{name} (ID {dev_id}) on {s.port_name}: {exc}') from exc
+                self.devices.append(dev)
+            d_max = [dev.d_max for dev in self.devices]
+            r_limits = [(max(dev.limits[0][0], dev.limits[1][0]), min(dev.limits[0][1], dev.limits[1][1]))
+                        for dev in self.devices]
+            self.core = DriverCore(list(s.device_names), d_max, r_limits, s.command_timeout)
+            self.bus.timeout = s.timeout
+        except BaseException:
+            self._drop_bus()
+            self.devices = []
+            raise
+        for h in self.health:
+            h.state, h.failed_cycles, h.last_error = OK, 0, ''
+
+    def activate(self, publish: Callable[[Sample], None] | None = None) -> None:
+        """Motors on (verified), firmware watchdog, start the loop thread.  Raises QbmoveError / StateError."""
+        if not self.devices or self.bus is None:
+            raise StateError('activate: configure() first (no devices open)')
+        if self._thread is not None:
+            raise StateError('activate: the loop is already running')
+        done = []
+        try:
+            for dev in self.devices:
+                self._switch_on(dev)
+                done.append(dev)
+        except QbmoveError:
+            for dev in done:
+                self._switch_off(dev)
+            raise
+        self.active = True
+        self.fatal = None
+        self._publish = publish
+        self._stop.clear()
+        self._win_t0, self._win_cycles = self.clock(), 0
+        self._thread = threading.Thread(target=self._run, name='qbmove_loop', daemon=True)
+        self._thread.start()
+
+    def _switch_on(self, dev: QbmoveDevice) -> None:
+        dev.activate(True)
+        if self.settings.firmware_watchdog > 0:
+            dev.bus.set_watchdog(dev.id, max(1, round(self.settings.firmware_watchdog / 0.02)))
+        dev.reset_velocity()
+        st = dev.read_state()
+        i = self.devices.index(dev)
+        with self._cmd_lock:     # the firmware resets its references to the present motor positions
+            self._hold[i] = True
+            self._hold_rd[i] = ((st.theta1 + st.theta2) / 2.0, (st.theta1 - st.theta2) / 2.0)
+            self._sent_rd[i] = self._hold_rd[i]
+
+    def _switch_off(self, dev: QbmoveDevice) -> bool:
+        try:
+            dev.activate(False)
+            return True
+        except QbmoveError as exc:
+            self.log.error(f'{self.health[self.devices.index(dev)].name}: motors off failed: {exc}')
+            return False
+
+    def stop_loop(self) -> None:
+        """Stop the loop thread (no motor change)."""
+        t, self._thread = self._thread, None
+        if t is not None:
+            self._stop.set()
+            if t is not threading.current_thread():
+                t.join(timeout=5.0)
+
+    def deactivate(self) -> bool:
+        """Stop the loop, motors off on every reachable device.  Returns True if all are verified off."""
+        self.stop_loop()
+        self.active = False
+        if self.bus is None:
+            if self.devices:
+                self.log.error(f'{self.settings.port_name}: port lost, cannot switch the motors off '
+                               '(firmware_watchdog > 0 makes the devices stop by themselves)')
+            return False
+        ok = True
+        for dev, h in zip(self.devices, self.health):
+            try:
+                dev.activate(False)
+            except PORT_ERRORS as exc:
+                self.log.error(f'{h.name}: motors off failed, port broken: {exc}')
+                self._drop_bus()
+                return False
+            except QbmoveError as exc:
+                self.log.error(f'{h.name}: motors off failed: {exc}')
+                ok = False
+        return ok
+
+    def close(self) -> None:
+        """Motors off (if active) and port closed.  Safe to call in any state, more than once."""
+        if self.active or self._thread is not None:
+            self.deactivate()
+        self._drop_bus()
+        self.devices = []
+        self.core = None
+
+    # ------------------------------------------------------------------ commands
+    def command(self, names: Sequence[str], positions: Sequence[float]) -> CommandOutcome:
+        """Feed one command message through the gate (all or nothing); ends the post-activation hold."""
+        if self.core is None:
+            return CommandOutcome(False, 'driver not configured')
+        with self._cmd_lock:
+            out = self.core.on_command(names, positions, self.clock())
+            if out.ok:
+                for dev in out.devices:
+                    self._hold[self.settings.device_names.index(dev)] = False
+        return out
+
+    # ------------------------------------------------------------------ loop
+    def _run(self) -> None:
+        period = 1.0 / self.settings.rate
+        deadline = self.clock()
+        while not self._stop.is_set():
+            t0 = self.clock()
+            try:
+                self._cycle(t0)
+            except Exception as exc:  # noqa: BLE001 - a bug must not leave the motors on
+                self.fatal = exc
+                self.log.error(f'qbmove loop crashed: {exc!r}; switching the motors off')
+                for dev in self.devices:
+                    if self.bus is not None:
+                        self._switch_off(dev)
+                self.active = False
+                return
+            now = self.clock()
+            self.max_cycle_time = max(self.max_cycle_time, now - t0)
+            self.cycles += 1
+            self._win_cycles += 1
+            deadline += period
+            if deadline <= now:                      # overrun: skip the missed deadlines
+                missed = math.floor((now - deadline) / period) + 1
+                self.overruns += missed
+                deadline += missed * period
+            self._stop.wait(deadline - now)
+
+    def _port_lost(self, exc: BaseException, now: float) -> None:
+        self.port_losses += 1
+        self._port_error = str(exc)
+        self.log.error(f'{self.settings.port_name}: port lost ({exc}); holding, will try to reopen')
+        self._drop_bus()
+        for h in self.health:
+            if h.state == OK:
+                self._mark_lost(h, f'port lost: {exc}', now)
+        self._port_backoff = self.settings.recovery_interval
+        self._port_next_probe = now + self._port_backoff
+
+    def _mark_lost(self, h: DeviceHealth, why: str, now: float) -> None:
+        h.state = LOST
+        h.losses += 1
+        h.last_error = why
+        h.lost_since = now
+        h.backoff = self.settings.recovery_interval
+        h.next_probe = now + h.backoff
+        self.log.error(f'{h.name} (ID {h.device_id}): lost ({why}); holding the other devices')
+
+    def _probe_port(self, now: float) -> None:
+        if now < self._port_next_probe:
+            return
+        try:
+            bus = self._open_bus()
+        except (QbmoveError, ConfigError, OSError) as exc:
+            self._port_error = str(exc)
+            self._port_backoff = min(2 * self._port_backoff, self.settings.recovery_interval_max)
+            self._port_next_probe = now + self._port_backoff
+            return
+        self.bus, self.port_ok = bus, True
+        self.port_reopens += 1
+        for dev, h in zip(self.devices, self.health):
+            dev.bus = bus
+            h.next_probe = now
+        self.log.info(f'{self.settings.port_name}: port reopened; probing devices')
+
+    def _probe_device(self, i: int, now: float) -> None:
+        dev, h = self.devices[i], self.health[i]
+        if now < h.next_probe:
+            return
+        try:
+            alive = self.bus.is_alive(dev.id, timeout=max(self.settings.timeout, 0.005))
+            if alive:
+                self._switch_on(dev)
+        except PORT_ERRORS:
+            raise
+        except QbmoveError as exc:
+            alive = False
+            h.last_error = f'recovery failed: {exc}'
+        if not alive:
+            h.backoff = min(2 * h.backoff, self.settings.recovery_interval_max)
+            h.next_probe = now + h.backoff
+            return
+        h.state, h.failed_cycles, h.lost_since = OK, 0, None
+        h.recoveries += 1
+        self.log.info(f'{h.name} (ID {h.device_id}): back, re-activated; holding until the next command')
+
+    def _cycle(self, now: float) -> None:
+        if self.bus is None:
+            self._probe_port(now)
+            return
+        states = [None] * len(self.devices)
+        try:
+            for i, (dev, h) in enumerate(zip(self.devices, self.health)):
+                if h.state == LOST:
+                    self._probe_device(i, now)
+                    continue
+                try:
+                    states[i] = dev.read_state()
+                except PORT_ERRORS:
+                    raise
+                except QbmoveError as exc:
+                    h.failed_cycles += 1
+                    h.failed_cycles_total += 1
+                    h.last_error = str(exc)
+                    if now - h.last_warning >= 1.0:          # throttled: at most one per second and device
+                        h.last_warning = now
+                        self.log.warning(f'{h.name} (ID {h.device_id}): read failed, cycle skipped '
+                                         f'({h.failed_cycles_total} so far): {exc}')
+                    if h.failed_cycles >= self.settings.lost_after:
+                        self._mark_lost(h, str(exc), now)
+                    continue
+                h.failed_cycles = 0
+                h.cycles_ok += 1
+            t_read = (now + self.clock()) / 2.0          # mid-point of the read phase
+            if self._publish is not None and any(st is not None for st in states):
+                self._publish(self._sample(t_read, states))   # publish before writing: least latency
+            held = any(h.state == LOST for h in self.health)
+            q = [st.q if st is not None else math.nan for st in states]
+            with self._cmd_lock:
+                targets = self.core.step(self.clock(), q)
+                rd = np.column_stack([targets.r, targets.d])
+                if held:
+                    # freeze every healthy device at the references it has now
+                    use = np.where(np.isfinite(self._sent_rd), self._sent_rd, self._hold_rd)
+                    self._hold_rd[:] = use
+                    self._hold[:] = True
+                rd = np.where(self._hold[:, None], self._hold_rd, rd)
+            for ev in targets.events:
+                self.log.info(ev)
+            for i, dev in enumerate(self.devices):
+                if states[i] is None:
+                    continue
+                try:
+                    r, d = dev.command(float(rd[i, 0]), float(rd[i, 1]))
+                    self._sent_rd[i] = (r, d)
+                except PORT_ERRORS:
+                    raise
+                except QbmoveError as exc:        # SET_INPUTS_ACK not acknowledged
+                    self.health[i].last_error = str(exc)
+        except PORT_ERRORS as exc:
+            self._port_lost(exc, now)
+
+    def _sample(self, now: float, states) -> Sample:
+        smp = Sample(stamp=now)
+        for dev, h, st in zip(self.devices, self.health, states):
+            if st is None:
+                continue
+            j = joint_names(h.name)
+            r = (st.theta1 + st.theta2) / 2.0
+            d = (st.theta1 - st.theta2) / 2.0
+            tau = float(self.spring.torque(st.q - r, d))     # (25) elastic torque tau(q - r, d)
+            qd, th1d, th2d = dev.velocities
+            smp.names += [j.shaft, j.motor_1, j.motor_2]
+            smp.position += [st.q, st.theta1, st.theta2]
+            smp.velocity += [qd, th1d, th2d]
+            smp.effort += [tau, st.currents[0], st.currents[1]]
+        return smp
+
+    # ------------------------------------------------------------------ reporting
+    def loop_stats(self) -> dict:
+        """Achieved rate since the previous call (then restarts the window), overruns, cycle time."""
+        now = self.clock()
+        if self._win_t0 is not None and now > self._win_t0:
+            self.achieved_rate = self._win_cycles / (now - self._win_t0)
+        self._win_t0, self._win_cycles = now, 0
+        return {'rate': self.settings.rate, 'achieved_rate': self.achieved_rate, 'cycles': self.cycles,
+                'overruns': self.overruns, 'max_cycle_time': self.max_cycle_time,
+                'running': self._thread is not None and self._thread.is_alive()}
+
+    def diagnostics(self) -> list[DiagStatus]:
+        """One status for the loop/port and one per device."""
+        s = self.settings
+        stats = self.loop_stats()
+        if self.fatal is not None:
+            lvl, msg = 2, f'loop crashed: {self.fatal!r}'
+        elif self.bus is None and self.devices:
+            lvl, msg = 2, f'port lost, reopening: {self._port_error}'
+        elif any(h.state == LOST for h in self.health) and self.active:
+            lvl, msg = 2, 'device(s) lost: holding all devices'
+        elif not self.active:
+            lvl, msg = 0, 'configured, motors off' if self.devices else 'not configured'
+        elif stats['achieved_rate'] < 0.8 * s.rate:
+            lvl, msg = 1, f'loop below rate: {stats["achieved_rate"]:.1f} of {s.rate:g} Hz'
+        else:
+            lvl, msg = 0, f'running at {stats["achieved_rate"]:.1f} Hz'
+        out = [DiagStatus('qbmove_driver: loop', lvl, msg, s.port_name, {
+            'rate': f'{s.rate:g}', 'achieved_rate': f'{stats["achieved_rate"]:.2f}',
+            'cycles': str(stats['cycles']), 'overruns': str(stats['overruns']),
+            'max_cycle_time': f'{stats["max_cycle_time"]:.6f}', 'port_ok': str(self.bus is not None),
+            'port_losses': str(self.port_losses), 'port_reopens': str(self.port_reopens), 'active': str(self.active)})]
+        for h in self.health:
+            c = self.counters(h.device_id)
+            if h.state == LOST:
+                lvl, msg = 2, f'lost: {h.last_error}'
+            elif h.failed_cycles:
+                lvl, msg = 1, f'{h.failed_cycles} failed cycle(s): {h.last_error}'
+            else:
+                lvl, msg = 0, 'ok'
+            values = {'id': str(h.device_id), 'state': h.state, **{k: str(v) for k, v in c.items()},
+                      'failed_cycles': str(h.failed_cycles_total), 'cycles_ok': str(h.cycles_ok),
+                      'losses': str(h.losses), 'recoveries': str(h.recoveries), 'last_error': h.last_error}
+            out.append(DiagStatus(f'qbmove_driver: {h.name}', lvl, msg, f'qbmove ID {h.device_id} on {s.port_name}',
+                                  values))
+        return out
+
+    def info(self) -> dict:
+        """Devices' identity, firmware info, resolutions, limits and d_max (for ~/get_info)."""
+        devs = []
+        for dev, h in zip(self.devices, self.health):
+            table = dev.param_table
+            devs.append({
+                'name': h.name, 'id': dev.id, 'state': h.state,
+                'firmware': getattr(dev.info, 'firmware', None),
+                'resolution': list(dev.resolution),
+                'position_limits_rad': [list(lim) for lim in dev.limits],
+                'd_max_rad': dev.d_max, 'max_stiffness_ticks': dev.max_stiffness_ticks,
+                'current_limit': getattr(dev.info, 'current_limit', None),
+                'params': None if table is None else {k: v for k, v in vars(table).items() if k != 'menu_text'},
+                'info_text': getattr(dev.info, 'text', ''),
+            })
+        return {'port': self.settings.port_name, 'transport': self.settings.transport, 'active': self.active,
+                'devices': devs}
+
+    def info_json(self) -> str:
+        return json.dumps(self.info(), default=lambda o: list(o) if isinstance(o, tuple) else str(o))

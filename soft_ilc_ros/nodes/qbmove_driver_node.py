@@ -1,0 +1,265 @@
+"""qbmove hardware driver as a ROS 2 lifecycle node (``ros2 run soft_ilc_ros qbmove_driver``).
+
+Only message conversion and lifecycle plumbing live here; the hardware logic (loop thread, fault
+handling, automatic recovery) is :class:`soft_ilc_ros.driver.qbmove_hw.QbmoveHardware`.
+
+Lifecycle (standard ``lifecycle_msgs`` services, e.g. ``ros2 lifecycle set /qbmove_driver activate``):
+
+* configure  -- open the port, PING every ``device_ids`` entry, read parameters/limits/max stiffness;
+  creates ``joint_states`` (lifecycle publisher), ``command`` and ``~/get_info``;
+* activate   -- motors on (verified with GET_ACTIVATE), start the loop thread;
+* deactivate -- stop the loop, motors off;
+* cleanup / shutdown -- motors off, port closed; also on Ctrl-C, SIGTERM (``destroy_node``) and
+  when a transition or the loop fails (``on_error``).
+``autostart: true`` runs configure + activate at start-up.
+
+Faults are handled inside ``active`` without a transition (see :mod:`soft_ilc_ros.driver.qbmove_hw`): a
+device that stops answering is reported (diagnostics ERROR), the others are held, and it is
+re-activated automatically when it answers again; a vanished port is reopened with backoff.
+Parameters are validated on set (descriptor ranges + the settings' checks) and apply at the next configure.
+
+Interface (ROS interface contract): ``joint_states`` (sensor_msgs/JointState) with
+``D_shaft_joint`` (q, q', tau(q - r, d)), ``D_motor_1_joint`` / ``D_motor_2_joint`` (theta, theta',
+current A); ``command`` (sensor_msgs/JointState: ``D_shaft_joint`` = r, ``D_stiffness_virtual_joint``
+= d); ``~/get_info`` (std_srvs/Trigger, JSON); ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, 1 Hz).
+"""
+from __future__ import annotations
+
+import functools
+import traceback
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.duration import Duration
+from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
+                              ParameterUninitializedException)
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+
+from soft_ilc_ros.driver.qbmove_hw import PARAM_SPECS, QbmoveDriverSettings, QbmoveHardware
+from soft_ilc_ros.errors import ConfigError, SoftIlcError
+from soft_ilc_ros.nodes.ros_common import descriptor_for, run_node
+
+NODE_NAME = 'qbmove_driver'
+SUCCESS = TransitionCallbackReturn.SUCCESS
+FAILURE = TransitionCallbackReturn.FAILURE
+ERROR = TransitionCallbackReturn.ERROR
+_EMPTY_ARRAY_TYPES = {'str': Parameter.Type.STRING_ARRAY, 'int': Parameter.Type.INTEGER_ARRAY}
+
+
+def _logged(callback):
+    """Log an unexpected exception of a transition callback (rclpy swallows it) and return ERROR -> on_error."""
+    @functools.wraps(callback)
+    def wrapper(self, state):
+        try:
+            return callback(self, state)
+        except Exception as exc:  # noqa: BLE001 - reported, then handled by on_error
+            self.get_logger().error(f'{callback.__name__} raised {exc!r}:\n{traceback.format_exc()}')
+            return ERROR
+    return wrapper
+
+
+def _plain(value):
+    if value is None:
+        return []
+    if hasattr(value, 'tolist'):
+        return value.tolist()
+    if type(value).__name__ == 'array' or isinstance(value, tuple):
+        return list(value)
+    return value
+
+
+class QbmoveDriverNode(LifecycleNode):
+    """Lifecycle node driving the qbmove devices of one serial port / CAN bus."""
+
+    def __init__(self, node_name: str = NODE_NAME, **kwargs):
+        super().__init__(node_name, **kwargs)
+        for spec in PARAM_SPECS:
+            desc = descriptor_for(spec)
+            default = spec['default']
+            try:
+                if isinstance(default, list) and not default:
+                    desc.dynamic_typing = False            # typed empty array
+                    self.declare_parameter(spec['name'], _EMPTY_ARRAY_TYPES[spec.get('type', 'str')], desc)
+                else:
+                    self.declare_parameter(spec['name'], default, desc)
+            except (InvalidParameterTypeException, InvalidParameterValueException) as exc:
+                rng = '' if spec.get('min') is None else f" in [{spec['min']}, {spec['max']}]"
+                raise ConfigError(f"{spec['name']}: expected {type(default).__name__}{rng} "
+                                  f"({spec['description']}): {exc}") from exc
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.hw: QbmoveHardware | None = None
+        self._js_pub = None
+        self._cmd_sub = None
+        self._info_srv = None
+        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._diag_timer = self.create_timer(1.0, self._on_diag_timer)
+        if self.get_parameter('autostart').value:
+            if self.trigger_configure() == SUCCESS:
+                self.trigger_activate()
+
+    # ------------------------------------------------------------------ parameters
+    def parameter_values(self) -> dict:
+        """The driver parameters as plain Python values."""
+        out = {}
+        for spec in PARAM_SPECS:
+            try:
+                out[spec['name']] = _plain(self.get_parameter(spec['name']).value)
+            except ParameterUninitializedException:      # typed empty array left unset
+                out[spec['name']] = []
+        return out
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        values = self.parameter_values()
+        for p in params:
+            if p.name in values:
+                values[p.name] = _plain(p.value)
+        try:
+            QbmoveDriverSettings.from_params(values)
+        except ConfigError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True, reason='applies at the next configure')
+
+    # ------------------------------------------------------------------ lifecycle
+    @_logged
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        try:
+            settings = QbmoveDriverSettings.from_params(self.parameter_values())
+            hw = QbmoveHardware(settings, logger=self.get_logger())
+            hw.configure()
+        except SoftIlcError as exc:
+            self.get_logger().error(f'configure failed: {exc}')
+            return FAILURE
+        self.hw = hw
+        self._js_pub = self.create_lifecycle_publisher(JointState, 'joint_states', 10)
+        self._cmd_sub = self.create_subscription(JointState, 'command', self._on_command, 10)
+        self._info_srv = self.create_service(Trigger, '~/get_info', self._on_get_info)
+        names = ', '.join(f'{n} (ID {i})' for n, i in zip(settings.device_names, settings.device_ids))
+        self.get_logger().info(f'configured {names} on {settings.port_name}')
+        return super().on_configure(state)
+
+    @_logged
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        try:
+            self.hw.activate(self._publish_sample)
+        except SoftIlcError as exc:
+            self.get_logger().error(f'activate failed (motors off): {exc}')
+            return FAILURE
+        self.get_logger().info(f'motors on, loop at {self.hw.settings.rate:g} Hz')
+        return super().on_activate(state)
+
+    @_logged
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        super().on_deactivate(state)
+        crashed = self.hw.fatal is not None
+        if self.hw.deactivate():
+            self.get_logger().info('motors off')
+        return ERROR if crashed else SUCCESS
+
+    @_logged
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._release()
+        return super().on_cleanup(state)
+
+    @_logged
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._release()
+        return SUCCESS
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.get_logger().error(f'error while in {state.label}: motors off, port closed')
+        self._release()
+        return SUCCESS
+
+    def _release(self) -> None:
+        """Motors off, port closed, interfaces removed (idempotent)."""
+        if self.hw is not None:
+            self.hw.close()
+            self.hw = None
+        for attr, destroy in (('_js_pub', self.destroy_lifecycle_publisher),
+                              ('_cmd_sub', self.destroy_subscription), ('_info_srv', self.destroy_service)):
+            entity = getattr(self, attr)
+            if entity is not None:
+                setattr(self, attr, None)
+                try:
+                    destroy(entity)
+                except Exception:  # noqa: BLE001 - context may already be shut down
+                    pass
+
+    def destroy_node(self):
+        """Ctrl-C / SIGTERM path too: motors off and port closed before the node goes."""
+        hw, self.hw = self.hw, None
+        if hw is not None:
+            hw.close()
+            self.get_logger().info('motors off, port closed')
+        super().destroy_node()
+
+    # ------------------------------------------------------------------ data path
+    def _publish_sample(self, smp) -> None:            # loop thread
+        pub = self._js_pub
+        if pub is None:
+            return
+        hw = self.hw
+        age = max(0.0, hw.clock() - smp.stamp) if hw is not None else 0.0
+        msg = JointState()
+        msg.header.stamp = (self.get_clock().now() - Duration(nanoseconds=int(age * 1e9))).to_msg()
+        msg.name = smp.names
+        msg.position = smp.position
+        msg.velocity = smp.velocity
+        msg.effort = smp.effort
+        try:
+            pub.publish(msg)
+        except Exception:  # noqa: BLE001 - Ctrl-C / SIGTERM shut the context down under the loop
+            if self.context.ok():
+                raise
+
+    def _on_command(self, msg: JointState) -> None:
+        hw = self.hw
+        if hw is None or not hw.active:
+            self.get_logger().warning('command ignored: driver not active', throttle_duration_sec=2.0)
+            return
+        out = hw.command(list(msg.name), list(msg.position))
+        if not out.ok:
+            self.get_logger().warning(f'command rejected: {out.reason}', throttle_duration_sec=1.0)
+        elif out.clamped:
+            self.get_logger().warning(f'command clamped to the limits: {list(out.clamped)}',
+                                      throttle_duration_sec=1.0)
+
+    def _on_get_info(self, request, response):
+        hw = self.hw
+        response.success = hw is not None
+        response.message = hw.info_json() if hw is not None else '{"error": "not configured"}'
+        return response
+
+    # ------------------------------------------------------------------ diagnostics / watchdog
+    def diagnostics_message(self) -> DiagnosticArray:
+        arr = DiagnosticArray()
+        arr.header.stamp = self.get_clock().now().to_msg()
+        hw = self.hw
+        if hw is None:
+            arr.status.append(DiagnosticStatus(level=DiagnosticStatus.OK, name=f'{self.get_name()}: loop',
+                                               message='not configured'))
+            return arr
+        for st in hw.diagnostics():
+            arr.status.append(DiagnosticStatus(
+                level=bytes([st.level]), name=st.name, message=st.message, hardware_id=st.hardware_id,
+                values=[KeyValue(key=k, value=v) for k, v in st.values.items()]))
+        return arr
+
+    def _on_diag_timer(self) -> None:
+        self._diag_pub.publish(self.diagnostics_message())
+        hw = self.hw
+        if hw is not None and hw.fatal is not None and not hw.active and hw.devices:
+            self.get_logger().error(f'loop failed ({hw.fatal!r}): going through on_error')
+            self.trigger_deactivate()
+
+
+def main(args=None) -> int:
+    """Console script ``qbmove_driver``."""
+    return run_node(QbmoveDriverNode, args=args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,394 @@
+"""qbmove_driver lifecycle node against the firmware emulator over a real pseudo-terminal (rclpy, DDS loopback).
+
+The emulator (FirstOrderPlant, in this process) serves a pty behind a symlink; the node opens the
+symlink like a USB adapter.  A probe node talks to the driver over DDS only.
+"""
+import json
+import math
+import os
+import threading
+import time
+
+import pytest
+
+rclpy = pytest.importorskip('rclpy')
+
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from lifecycle_msgs.msg import Transition  # noqa: E402
+from lifecycle_msgs.srv import ChangeState, GetState  # noqa: E402
+from rclpy.executors import MultiThreadedExecutor  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
+
+from soft_ilc_ros.model.spring import QbmoveSpring  # noqa: E402
+from soft_ilc_ros.nodes.qbmove_driver_node import QbmoveDriverNode  # noqa: E402
+from soft_ilc_ros.qbmove.emulator import Faults, FirstOrderPlant, QbmoveEmulator  # noqa: E402
+from soft_ilc_ros.qbmove.units import rad_per_tick, rad_to_ticks  # noqa: E402
+
+pytestmark = pytest.mark.ros
+IDS = (1, 2, 3)
+
+
+def wait_for(pred, timeout=10.0, period=0.02):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        value = pred()
+        if value:
+            return value
+        time.sleep(period)
+    return pred()
+
+
+class Probe:
+    """A plain node on the other side of DDS: subscribes, publishes commands, calls services."""
+
+    def __init__(self, ctx):
+        self.node = rclpy.create_node('probe', context=ctx)
+        self.lock = threading.Lock()
+        self.js = None
+        self.js_count = 0
+        self.diag = None
+        self.node.create_subscription(JointState, 'joint_states', self._on_js, 50)
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 10)
+        self.cmd = self.node.create_publisher(JointState, 'command', 10)
+        self.change = self.node.create_client(ChangeState, '/qbmove_driver/change_state')
+        self.get_state = self.node.create_client(GetState, '/qbmove_driver/get_state')
+        self.info = self.node.create_client(Trigger, '/qbmove_driver/get_info')
+
+    def _on_js(self, msg):
+        with self.lock:
+            self.js = msg
+            self.js_count += 1
+
+    def _on_diag(self, msg):
+        with self.lock:
+            self.diag = msg
+
+    def call(self, client, request, timeout=10.0):
+        assert client.wait_for_service(timeout_sec=timeout), f'service {client.srv_name} not available'
+        fut = client.call_async(request)
+        assert wait_for(fut.done, timeout), f'no reply from {client.srv_name}'
+        return fut.result()
+
+    def transition(self, tid):
+        return self.call(self.change, ChangeState.Request(transition=Transition(id=tid))).success
+
+    def state(self):
+        return self.call(self.get_state, GetState.Request()).current_state.label
+
+    def send(self, names, positions):
+        msg = JointState()
+        msg.name = list(names)
+        msg.position = [float(p) for p in positions]
+        self.cmd.publish(msg)
+
+    def joint_state(self):
+        with self.lock:
+            return self.js
+
+    def diag_status(self, name, fresh_after=None):
+        """Diagnostics of item ``name`` as (level, message, values) (latest array)."""
+        with self.lock:
+            arr = self.diag
+        if arr is None:
+            return None
+        for st in arr.status:
+            if st.name == f'qbmove_driver: {name}':
+                return st.level[0], st.message, {kv.key: kv.value for kv in st.values}
+        return None
+
+
+@pytest.fixture
+def emulator(tmp_path):
+    emu = QbmoveEmulator(ids=IDS, plant=FirstOrderPlant(len(IDS)))
+    link = str(tmp_path / 'ttyQB0')
+    server = emu.serve_pty(link)
+    box = {'emu': emu, 'server': server, 'link': link}
+    yield box
+    box['server'].stop()
+
+
+@pytest.fixture
+def ros(ros_domain):
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    executor = MultiThreadedExecutor(num_threads=3, context=ctx)
+    thread = threading.Thread(target=executor.spin, daemon=True)
+    nodes = []
+
+    def add(node):
+        nodes.append(node)
+        executor.add_node(node)
+        return node
+    box = {'ctx': ctx, 'add': add}
+    thread.start()
+    yield box
+    executor.shutdown(timeout_sec=2.0)
+    for node in nodes:
+        node.destroy_node()
+    rclpy.try_shutdown(context=ctx)
+    thread.join(timeout=5.0)
+
+
+def make_driver(ros, link, **params):
+    values = {'serial_port': link, 'device_ids': list(IDS), 'rate': 100.0, 'timeout': 0.02,
+              'command_timeout': 0.0, **params}
+    overrides = [Parameter(k, value=v) for k, v in values.items()]
+    return ros['add'](QbmoveDriverNode(context=ros['ctx'], parameter_overrides=overrides))
+
+
+def pty_fds(path):
+    """Number of this process' descriptors open on the pty behind ``path``."""
+    target = os.path.realpath(path)
+    n = 0
+    for fd in os.listdir('/proc/self/fd'):
+        try:
+            n += os.readlink(f'/proc/self/fd/{fd}') == target
+        except OSError:
+            pass
+    return n
+
+
+def active(emu):
+    return [emu.device(i).active for i in IDS]
+
+
+def js_by_name(msg):
+    return {n: (p, v, e) for n, p, v, e in zip(msg.name, msg.position, msg.velocity, msg.effort)}
+
+
+def test_lifecycle_services_units_and_command_path(emulator, ros):
+    emu, link = emulator['emu'], emulator['link']
+    emu.device(2).params.resolutions = (3, 3, 3)          # other units on device 2: ticks * pi / 2**12
+    emu.place(2, 0.30, 0.10, 0.2)
+    emu.place(3, -0.2, -0.2, -0.21)
+    make_driver(ros, link)
+    probe = Probe(ros['ctx'])
+    ros['add'](probe.node)
+    fds_before = pty_fds(link)
+
+    assert probe.state() == 'unconfigured'
+    # by label, as `ros2 lifecycle set /qbmove_driver configure` sends it
+    assert probe.call(probe.change, ChangeState.Request(transition=Transition(label='configure'))).success
+    assert probe.state() == 'inactive'
+    assert pty_fds(link) == fds_before + 1              # the node holds the port open
+    info = json.loads(probe.call(probe.info, Trigger.Request()).message)
+    assert [d['id'] for d in info['devices']] == list(IDS)
+    assert info['devices'][1]['resolution'] == [3, 3, 3]
+    assert info['devices'][0]['d_max_rad'] == pytest.approx(3000 * rad_per_tick(1))
+    assert active(emu) == [False] * 3
+
+    assert probe.transition(Transition.TRANSITION_ACTIVATE)
+    assert active(emu) == [True] * 3
+    assert wait_for(lambda: probe.joint_state() is not None and len(probe.joint_state().name) == 9)
+    msg = probe.joint_state()
+    assert msg.name[:3] == ['qbmove1_shaft_joint', 'qbmove1_motor_1_joint', 'qbmove1_motor_2_joint']
+    spring = QbmoveSpring()
+    got = js_by_name(msg)
+    for dev_id in IDS:
+        m1, m2, sh = emu.measurement_ticks(dev_id)        # the plant rests: measurements are stable
+        res = emu.device(dev_id).params.resolutions
+        th1, th2, q = m1 * rad_per_tick(res[0]), m2 * rad_per_tick(res[1]), sh * rad_per_tick(res[2])
+        name = f'qbmove{dev_id}'
+        assert got[f'{name}_shaft_joint'][0] == pytest.approx(q, abs=1e-12)
+        assert got[f'{name}_motor_1_joint'][0] == pytest.approx(th1, abs=1e-12)
+        assert got[f'{name}_motor_2_joint'][0] == pytest.approx(th2, abs=1e-12)
+        tau = float(spring.torque(q - (th1 + th2) / 2, (th1 - th2) / 2))
+        assert got[f'{name}_shaft_joint'][2] == pytest.approx(tau, abs=1e-9)
+        i1, i2 = emu._currents(emu.device(dev_id))
+        assert got[f'{name}_motor_1_joint'][2] == pytest.approx(i1 / 1000.0, abs=2e-3)
+        assert got[f'{name}_motor_2_joint'][2] == pytest.approx(i2 / 1000.0, abs=2e-3)
+    assert got['qbmove2_shaft_joint'][0] == pytest.approx(0.2, abs=rad_per_tick(3))   # placed
+
+    # command (r, d) -> SET_INPUTS theta1 = r + d, theta2 = r - d in ticks of each device's resolution
+    r1, d1, r2, d2 = 0.4, 0.1, -0.3, 0.2
+    probe.send(['qbmove1_shaft_joint', 'qbmove1_stiffness_virtual_joint',
+                'qbmove2_shaft_joint', 'qbmove2_stiffness_virtual_joint'], [r1, d1, r2, d2])
+    want1 = (rad_to_ticks(r1 + d1, 1), rad_to_ticks(r1 - d1, 1))
+    want2 = (rad_to_ticks(r2 + d2, 3), rad_to_ticks(r2 - d2, 3))
+    assert wait_for(lambda: emu.device(1).inputs == want1 and emu.device(2).inputs == want2), \
+        (emu.device(1).inputs, want1, emu.device(2).inputs, want2)
+    held3 = emu.device(3).inputs                           # device 3 not commanded: holds where it was
+    assert held3 == emu.measurement_ticks(3)[:2] or abs(held3[0] - emu.measurement_ticks(3)[0]) <= 1
+    # the plant follows; joint_states follows the plant
+    assert wait_for(lambda: abs(js_by_name(probe.joint_state())['qbmove1_motor_1_joint'][0] - (r1 + d1)) < 1e-3)
+
+    # subset: only d of device 1 -> r kept
+    probe.send(['qbmove1_stiffness_virtual_joint'], [0.05])
+    want = (rad_to_ticks(r1 + 0.05, 1), rad_to_ticks(r1 - 0.05, 1))
+    assert wait_for(lambda: emu.device(1).inputs == want)
+
+    # deactivate -> motors off, port still open; activate again -> motors on
+    assert probe.transition(Transition.TRANSITION_DEACTIVATE)
+    assert active(emu) == [False] * 3 and pty_fds(link) == fds_before + 1
+    assert probe.transition(Transition.TRANSITION_ACTIVATE)
+    assert active(emu) == [True] * 3
+    # shutdown from active: motors off, port closed
+    assert probe.transition(Transition.TRANSITION_ACTIVE_SHUTDOWN)
+    assert probe.state() == 'finalized'
+    assert active(emu) == [False] * 3
+    assert pty_fds(link) == fds_before
+
+
+def test_bad_commands_never_reach_the_motors(emulator, ros):
+    emu, link = emulator['emu'], emulator['link']
+    node = make_driver(ros, link, autostart=True)
+    assert active(emu) == [True] * 3
+    probe = Probe(ros['ctx'])
+    ros['add'](probe.node)
+    probe.send(['qbmove1_shaft_joint', 'qbmove1_stiffness_virtual_joint'], [0.2, 0.1])
+    good = (rad_to_ticks(0.3), rad_to_ticks(0.1))
+    assert wait_for(lambda: emu.device(1).inputs == good)
+    d_max = node.hw.devices[0].d_max
+    for names, pos in ((['qbmove1_shaft_joint'], [math.nan]),
+                       (['qbmove1_shaft_joint'], [math.inf]),
+                       (['qbmove1_stiffness_virtual_joint'], [d_max + 0.01]),
+                       (['qbmove1_stiffness_virtual_joint'], [-0.01]),
+                       (['qbmove1_shaft_joint', 'qbmove9_shaft_joint'], [0.5, 0.0]),   # unknown -> all rejected
+                       (['qbmove1_motor_1_joint'], [0.5])):
+        probe.send(names, pos)
+    time.sleep(0.3)
+    assert emu.device(1).inputs == good
+    assert node.hw.core.rejected_count == 6
+    # r beyond the limits is clamped, not rejected
+    probe.send(['qbmove1_shaft_joint', 'qbmove1_stiffness_virtual_joint'], [100.0, 0.0])
+    assert wait_for(lambda: emu.device(1).inputs == (15000, 15000))
+
+
+def test_hold_after_command_timeout(emulator, ros):
+    emu, link = emulator['emu'], emulator['link']
+    make_driver(ros, link, autostart=True, command_timeout=0.3)
+    probe = Probe(ros['ctx'])
+    ros['add'](probe.node)
+    probe.send(['qbmove1_shaft_joint', 'qbmove1_stiffness_virtual_joint'], [0.5, 0.0])
+    assert wait_for(lambda: emu.device(1).inputs == (rad_to_ticks(0.5),) * 2)
+    # the shaft lags the motors; after the timeout the references jump to the CURRENT shaft position
+    time.sleep(0.6)
+    r_hold = emu.device(1).inputs[0]
+    assert r_hold == emu.device(1).inputs[1]
+    assert abs(r_hold - rad_to_ticks(0.5)) < rad_to_ticks(0.5)        # somewhere on the way, held
+
+
+def _diag(probe, name):
+    return wait_for(lambda: probe.diag_status(name), 5.0)
+
+
+def test_faults_drops_and_corruption_keep_the_rate(emulator, ros):
+    emu, link = emulator['emu'], emulator['link']
+    node = make_driver(ros, link, autostart=True, rate=100.0, timeout=0.005)
+    assert active(emu) == [True] * 3
+    emu.faults = Faults(drop_prob=0.05, corrupt_prob=0.01)
+    probe = Probe(ros['ctx'])
+    ros['add'](probe.node)
+    time.sleep(3.0)
+    loop = wait_for(lambda: (s := probe.diag_status('loop')) and float(s[2]['achieved_rate']) > 0 and s, 3.0)
+    rate = float(loop[2]['achieved_rate'])
+    lost = sum(int(probe.diag_status(f'qbmove{i}')[2]['lost_replies']) for i in IDS)
+    corrupted = sum(int(probe.diag_status(f'qbmove{i}')[2]['corrupted_replies']) for i in IDS)
+    retries = sum(int(probe.diag_status(f'qbmove{i}')[2]['retries']) for i in IDS)
+    print(f'faults: achieved {rate:.1f} Hz of 100, lost {lost}, corrupted {corrupted}, retries {retries}')
+    assert rate > 40.0                                   # loose: keeps running near its rate
+    assert lost > 0 and corrupted > 0 and retries > 0
+    assert sum(emu.device(i).replies_dropped for i in IDS) > 0
+    n0 = probe.js_count
+    assert wait_for(lambda: probe.js_count > n0 + 20)
+    assert node.hw.fatal is None
+
+
+def test_device_vanishing_is_reported_others_held_then_recovers(emulator, ros):
+    emu, link = emulator['emu'], emulator['link']
+    node = make_driver(ros, link, autostart=True, recovery_interval=0.05, recovery_interval_max=0.2)
+    probe = Probe(ros['ctx'])
+    ros['add'](probe.node)
+    probe.send(['qbmove1_shaft_joint', 'qbmove3_shaft_joint'], [0.2, -0.2])
+    assert wait_for(lambda: emu.device(1).inputs == (rad_to_ticks(0.2),) * 2)
+
+    emu.vanish(2)
+    assert wait_for(lambda: (s := probe.diag_status('qbmove2')) and s[2]['state'] == 'lost', 5.0)
+    level, msg, values = probe.diag_status('qbmove2')
+    assert level == 2 and 'lost' in msg
+    assert probe.diag_status('loop')[0] == 2
+    held1, held3 = emu.device(1).inputs, emu.device(3).inputs
+    probe.send(['qbmove1_shaft_joint', 'qbmove3_shaft_joint'], [0.6, 0.6])   # must not move while held
+    time.sleep(0.4)
+    assert (emu.device(1).inputs, emu.device(3).inputs) == (held1, held3)
+    assert wait_for(lambda: set(probe.joint_state().name) >= {'qbmove1_shaft_joint', 'qbmove3_shaft_joint'}
+                    and 'qbmove2_shaft_joint' not in probe.joint_state().name)
+
+    emu.device(2).active = False                     # it comes back after a power cycle: motors off
+    emu.restore(2)
+    assert wait_for(lambda: (s := probe.diag_status('qbmove2')) and s[2]['state'] == 'ok', 5.0)
+    assert int(probe.diag_status('qbmove2')[2]['recoveries']) == 1
+    assert emu.device(2).active
+    assert wait_for(lambda: probe.diag_status('loop')[0] == 0, 5.0)
+    probe.send(['qbmove1_shaft_joint', 'qbmove2_shaft_joint'], [0.6, 0.1])   # new commands apply again
+    assert wait_for(lambda: emu.device(1).inputs == (rad_to_ticks(0.6),) * 2 and
+                    emu.device(2).inputs == (rad_to_ticks(0.1),) * 2)
+    assert 'qbmove2_shaft_joint' in probe.joint_state().name
+    assert node.hw.fatal is None
+
+
+def test_port_disappearing_and_coming_back(emulator, ros):
+    emu, link = emulator['emu'], emulator['link']
+    node = make_driver(ros, link, autostart=True, recovery_interval=0.05, recovery_interval_max=0.2)
+    probe = Probe(ros['ctx'])
+    ros['add'](probe.node)
+    assert wait_for(lambda: probe.joint_state() is not None)
+
+    emulator['server'].stop()                            # adapter unplugged: pty closed, symlink removed
+    assert not os.path.lexists(link)
+    assert wait_for(lambda: (s := probe.diag_status('loop')) and s[2]['port_ok'] == 'False', 5.0)
+    level, msg, _ = probe.diag_status('loop')
+    assert level == 2 and 'port lost' in msg
+    assert all(probe.diag_status(f'qbmove{i}')[2]['state'] == 'lost' for i in IDS)
+    time.sleep(0.5)                                      # reopen attempts fail cleanly meanwhile
+    assert node.hw is not None and node.hw.fatal is None
+
+    for i in IDS:                                        # the devices lost power with the adapter
+        emu.device(i).active = False
+    emulator['server'] = emu.serve_pty(link)             # re-plugged: a new pty behind the same name
+    assert wait_for(lambda: (s := probe.diag_status('loop')) and s[0] == 0 and s[2]['port_ok'] == 'True', 8.0)
+    assert active(emu) == [True] * 3
+    assert int(probe.diag_status('loop')[2]['port_reopens']) >= 1
+    probe.send(['qbmove3_shaft_joint'], [0.3])
+    assert wait_for(lambda: emu.device(3).inputs == (rad_to_ticks(0.3),) * 2)
+    n0 = probe.js_count
+    assert wait_for(lambda: probe.js_count > n0 + 10)
+
+
+def test_configure_fails_cleanly_without_device(emulator, ros):
+    emu, link = emulator['emu'], emulator['link']
+    node = make_driver(ros, link, device_ids=[1, 7])      # 7 does not exist
+    probe = Probe(ros['ctx'])
+    ros['add'](probe.node)
+    assert not probe.transition(Transition.TRANSITION_CONFIGURE)
+    assert probe.state() == 'unconfigured'
+    assert node.hw is None and pty_fds(link) == 1          # only the emulator's own slave descriptor
+
+
+def test_loop_crash_goes_through_on_error_with_motors_off(emulator, ros):
+    emu, link = emulator['emu'], emulator['link']
+    node = make_driver(ros, link, autostart=True)
+    probe = Probe(ros['ctx'])
+    ros['add'](probe.node)
+    assert active(emu) == [True] * 3
+
+    def boom(now):
+        raise RuntimeError('injected bug')
+    node.hw._cycle = boom
+    assert wait_for(lambda: active(emu) == [False] * 3, 3.0)
+    assert wait_for(lambda: probe.state() == 'unconfigured', 5.0)
+    assert node.hw is None
+
+
+def test_invalid_parameters_are_rejected(emulator, ros):
+    node = make_driver(ros, emulator['link'])
+    res = node.set_parameters([Parameter('baud_rate', value=115200)])
+    assert not res[0].successful and 'baud_rate' in res[0].reason and '2000000' in res[0].reason
+    res = node.set_parameters([Parameter('device_names', value=['a', 'b'])])
+    assert not res[0].successful and 'device_names' in res[0].reason
+    res = node.set_parameters([Parameter('transport', value='usb')])
+    assert not res[0].successful and "'serial'" in res[0].reason
+    assert node.set_parameters([Parameter('rate', value=5000.0)])[0].successful is False
+    assert node.set_parameters([Parameter('device_names', value=['left', 'mid', 'right'])])[0].successful

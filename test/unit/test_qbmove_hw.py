@@ -1,0 +1,171 @@
+"""qbmove hardware logic without ROS: settings validation, loop, held mode, recovery (in-memory emulator link)."""
+import math
+import time
+
+import pytest
+
+from soft_ilc_ros.driver.qbmove_hw import PARAM_SPECS, QbmoveDriverSettings, QbmoveHardware
+from soft_ilc_ros.errors import ConfigError, StateError
+from soft_ilc_ros.model.spring import QbmoveSpring
+from soft_ilc_ros.qbmove.emulator import FirstOrderPlant, QbmoveEmulator
+from soft_ilc_ros.qbmove.transport import open_transport
+from soft_ilc_ros.qbmove.units import rad_per_tick, rad_to_ticks
+
+
+def wait_for(pred, timeout=3.0):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if pred():
+            return True
+        time.sleep(0.01)
+    return bool(pred())
+
+
+@pytest.mark.parametrize('kw, words', [
+    (dict(device_ids=()), ['device_ids', 'at least one']),
+    (dict(device_ids=(1, 1)), ['device_ids', 'unique']),
+    (dict(device_ids=(0,)), ['device_ids', '[1, 127]', '0']),
+    (dict(device_ids=(1.5,)), ['device_ids', 'integer']),
+    (dict(device_ids=(1, 2), device_names=('a',)), ['device_names', '2 names']),
+    (dict(device_ids=(1, 2), device_names=('a', 'a')), ['device_names', 'unique']),
+    (dict(device_names=('has space',)), ['without spaces']),
+    (dict(transport='usb'), ['transport', "'serial'", "'can'", 'usb']),
+    (dict(baud_rate=115200), ['baud_rate', '2000000', '460800', '115200']),
+    (dict(rate=0.0), ['rate', '(0, 1000]']),
+    (dict(rate=math.nan), ['rate']),
+    (dict(timeout=0.0), ['timeout']),
+    (dict(max_repeats=-1), ['max_repeats', '[0, 10]']),
+    (dict(firmware_watchdog=6.0), ['firmware_watchdog', '[0, 5]']),
+    (dict(command_timeout=-1.0), ['command_timeout']),
+    (dict(recovery_interval=1.0, recovery_interval_max=0.5), ['recovery_interval_max']),
+    (dict(use_ack='yes'), ['use_ack', 'true or false']),
+])
+def test_settings_reject_bad_values_with_clear_messages(kw, words):
+    with pytest.raises(ConfigError) as info:
+        QbmoveDriverSettings(**kw)
+    for w in words:
+        assert w in str(info.value), str(info.value)
+
+
+def test_settings_defaults_names_and_unknown_parameters():
+    s = QbmoveDriverSettings.from_params({'device_ids': [3, 5], 'device_names': []})
+    assert s.device_names == ('qbmove3', 'qbmove5')
+    s = QbmoveDriverSettings.from_params({'device_ids': [3, 5], 'device_names': ['', 'wrist']})
+    assert s.device_names == ('qbmove3', 'wrist')
+    with pytest.raises(ConfigError, match='unknown parameter.*rate_hz'):
+        QbmoveDriverSettings.from_params({'rate_hz': 100.0})
+    names = {p['name'] for p in PARAM_SPECS}
+    for required in ('serial_port', 'baud_rate', 'transport', 'can_interface', 'can_channel', 'device_ids',
+                     'device_names', 'rate', 'max_repeats', 'timeout', 'command_timeout', 'use_ack',
+                     'firmware_watchdog', 'autostart'):
+        assert required in names
+    assert QbmoveDriverSettings().rate == 200.0
+
+
+@pytest.fixture
+def rig():
+    emu = QbmoveEmulator(ids=(1, 2), plant=FirstOrderPlant(2))
+    links = []
+
+    def factory(settings):
+        t = open_transport('fake', emulator=emu)
+        links.append(t)
+        return t
+    settings = QbmoveDriverSettings(device_ids=(1, 2), rate=200.0, timeout=0.01, recovery_interval=0.02,
+                                    recovery_interval_max=0.05, command_timeout=0.0, firmware_watchdog=1.0)
+    hw = QbmoveHardware(settings, transport_factory=factory)
+    yield emu, hw, links
+    hw.close()
+
+
+def test_configure_activate_command_and_close(rig):
+    emu, hw, _ = rig
+    emu.device(2).params.position_limits = (-8000, 9000, -7000, 8000)
+    emu.place(1, 0.2, 0.1, 0.15)
+    with pytest.raises(StateError):
+        hw.activate()
+    hw.configure()
+    assert hw.devices[1].limits == ((-8000 * rad_per_tick(1), 9000 * rad_per_tick(1)),
+                                    (-7000 * rad_per_tick(1), 8000 * rad_per_tick(1)))
+    assert hw.core.gate.position_limits[1].tolist() == pytest.approx([-7000 * rad_per_tick(1), 8000 * rad_per_tick(1)])
+    samples = []
+    hw.activate(samples.append)
+    assert emu.device(1).active and emu.device(2).active
+    assert emu.device(1).watchdog == 50                       # 1 s in units of 2 cs
+    assert wait_for(lambda: len(samples) > 5)
+    smp = samples[-1]
+    assert smp.names == ['qbmove1_shaft_joint', 'qbmove1_motor_1_joint', 'qbmove1_motor_2_joint',
+                         'qbmove2_shaft_joint', 'qbmove2_motor_1_joint', 'qbmove2_motor_2_joint']
+    # no command yet: the devices hold the motor positions they had at activation (no jump)
+    assert emu.device(1).inputs == emu.measurement_ticks(1)[:2]
+    assert abs(emu.device(1).inputs[0] - rad_to_ticks(0.2)) <= 1 and abs(emu.device(1).inputs[1] - rad_to_ticks(0.1)) <= 1
+    q, th1, th2 = smp.position[:3]
+    assert smp.effort[0] == pytest.approx(float(QbmoveSpring().torque(q - (th1 + th2) / 2, (th1 - th2) / 2)))
+    out = hw.command(['qbmove2_shaft_joint', 'qbmove2_stiffness_virtual_joint'], [0.1, 0.05])
+    assert out.ok
+    assert wait_for(lambda: emu.device(2).inputs == (rad_to_ticks(0.15), rad_to_ticks(0.05)))
+    assert not hw.command(['qbmove2_stiffness_virtual_joint'], [1.0]).ok       # d > d_max
+    stats = hw.loop_stats()
+    assert stats['running'] and stats['cycles'] > 0
+    hw.close()
+    assert not emu.device(1).active and not emu.device(2).active
+    assert hw.bus is None and hw.devices == []
+    hw.close()                                                # idempotent
+
+
+def test_lost_device_holds_others_and_recovers(rig):
+    emu, hw, _ = rig
+    hw.configure()
+    hw.activate()
+    hw.command(['qbmove1_shaft_joint'], [0.3])
+    assert wait_for(lambda: emu.device(1).inputs == (rad_to_ticks(0.3),) * 2)
+    emu.vanish(2)
+    assert wait_for(lambda: hw.health[1].state == 'lost')
+    levels = {d.name: d.level for d in hw.diagnostics()}
+    assert levels['qbmove_driver: qbmove2'] == 2 and levels['qbmove_driver: loop'] == 2
+    hw.command(['qbmove1_shaft_joint'], [-0.3])
+    time.sleep(0.1)
+    assert emu.device(1).inputs == (rad_to_ticks(0.3),) * 2          # held
+    emu.restore(2)
+    assert wait_for(lambda: hw.health[1].state == 'ok')
+    assert hw.health[1].recoveries == 1 and emu.device(2).active
+    time.sleep(0.05)
+    assert emu.device(1).inputs == (rad_to_ticks(0.3),) * 2          # still held: the old command is stale
+    hw.command(['qbmove1_shaft_joint'], [-0.3])                      # a new command moves it again
+    assert wait_for(lambda: emu.device(1).inputs == (rad_to_ticks(-0.3),) * 2)
+    assert hw.counters(2)['timeouts'] >= 1
+
+
+def test_port_loss_reopens_and_keeps_counters(rig):
+    emu, hw, links = rig
+    hw.configure()
+    hw.activate()
+    emu.vanish(1)
+    assert wait_for(lambda: hw.counters(1)['timeouts'] >= 1)
+    emu.restore(1)
+    assert wait_for(lambda: hw.health[0].state == 'ok')
+    before = hw.counters(1)['timeouts']
+    links[-1].close()                                                # link broken under the loop
+    assert wait_for(lambda: hw.port_losses == 1)
+    assert wait_for(lambda: hw.port_reopens >= 1 and all(h.state == 'ok' for h in hw.health))
+    assert hw.counters(1)['timeouts'] >= before                      # accumulated over the reopening
+    assert hw.fatal is None and hw.active
+
+
+def test_can_transport_through_python_can_virtual_bus():
+    pytest.importorskip('can')
+    emu = QbmoveEmulator(ids=(4,), plant=FirstOrderPlant(1))
+    server = emu.serve_can(interface='virtual', channel='test_qbmove_hw')
+    hw = QbmoveHardware(QbmoveDriverSettings(transport='can', can_interface='virtual', can_channel='test_qbmove_hw',
+                                             device_ids=(4,), timeout=0.02, command_timeout=0.0))
+    try:
+        hw.configure()
+        hw.activate()
+        assert emu.device(4).active
+        assert hw.command(['qbmove4_shaft_joint'], [0.25]).ok
+        assert wait_for(lambda: emu.device(4).inputs == (rad_to_ticks(0.25),) * 2)
+        assert hw.info()['port'] == 'virtual:test_qbmove_hw'
+    finally:
+        hw.close()
+        server.stop()
+    assert not emu.device(4).active

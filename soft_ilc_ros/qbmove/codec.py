@@ -129,6 +129,20 @@ class FrameParser:
                 self._buf.clear()
         return out
 
+    @staticmethod
+    def _complete_frame_after_start(buf) -> int | None:
+        """Offset of the first later header that begins a complete frame with a valid checksum."""
+        pos = buf.find(HEADER, 1)
+        while pos >= 0:
+            if len(buf) >= pos + 4:
+                n = buf[pos + 3]
+                end = pos + 4 + n
+                if MIN_LEN <= n <= MAX_LEN and len(buf) >= end and \
+                        buf[end - 1] == checksum(buf[pos + 4], bytes(buf[pos + 5:end - 1])):
+                    return pos
+            pos = buf.find(HEADER, pos + 1)
+        return None
+
     def feed(self, data: bytes) -> list[Frame]:
         """Append ``data`` and return every frame completed by it, in order."""
         self._buf += data
@@ -156,7 +170,17 @@ class FrameParser:
                 del buf[:1]
                 continue
             if len(buf) < 4 + length:
-                break
+                later = self._complete_frame_after_start(buf)
+                if later is None:
+                    break
+                # a corrupted LEN would otherwise swallow the valid frame(s) behind it
+                self.length_errors += 1
+                self.last_error = QbmoveProtocolError(
+                    f'expected {length} bytes after LEN in {hexdump(buf[:4])}, but a complete valid frame '
+                    f'starts {later} bytes in: LEN was corrupted')
+                self.garbage_bytes += later
+                del buf[:later]
+                continue
             cmd, payload, chk = buf[4], bytes(buf[5:3 + length]), buf[3 + length]
             expected = checksum(cmd, payload)
             if chk != expected:

@@ -126,11 +126,18 @@ def test_parser_skips_corrupted_frame_and_keeps_the_rest(frames, which, xor):
     assert parser.checksum_errors >= 1
 
 
-def test_parser_bogus_length_then_quiet_line_resync():
+def test_parser_bogus_length_recovers_the_reply_behind_it():
     good = encode_frame(2, Command.GET_MEASUREMENTS, struct.pack('>hhh', 1, 2, 3))
     parser = FrameParser()
-    assert parser.feed(b'::\x02\x70' + good) == []         # bogus LEN 112 swallows the reply ...
-    assert parser.resync() == [decode_frame(good)]          # ... until the line is quiet
+    assert parser.feed(b'::\x02\x70' + good[:5]) == []     # bogus LEN 112, reply still incomplete
+    assert parser.feed(good[5:]) == [decode_frame(good)]    # complete valid frame behind it: taken at once
+
+
+def test_parser_bogus_length_then_quiet_line_resync():
+    parser = FrameParser()
+    assert parser.feed(b'::\x02\x70\x01\x02::\x01') == []  # bogus LEN, then an unfinished header
+    assert parser.resync() == []                            # the line went quiet: rescan past the bogus one
+    assert parser.pending == b'::\x01'
 
 
 def test_parser_bad_len_out_of_range():
@@ -220,3 +227,15 @@ def test_can_sequence_gap_drops_message():
     r = Reassembler()
     results = [r.add(5, c) for k, c in enumerate(chunks) if k != 1]
     assert all(x is None for x in results) and r.seq_errors >= 1
+
+
+def test_corrupted_len_does_not_swallow_the_next_valid_frame():
+    """A reply whose LEN byte was corrupted upwards must not hide the valid frame that follows."""
+    good = encode_frame(3, 132, bytes(6))
+    bad = bytearray(encode_frame(3, 132, bytes(6)))
+    bad[3] = 40                                     # LEN corrupted: the parser would wait for 40 bytes
+    parser = FrameParser()
+    frames = parser.feed(bytes(bad) + good)
+    assert [(f.device_id, f.cmd, f.payload) for f in frames] == [(3, 132, bytes(6))]
+    assert parser.length_errors == 1
+    assert parser.pending == b''

@@ -1,0 +1,316 @@
+"""Offline experiments: simulated robot + online controller + off-line updates (no ROS).
+
+Each trial (Algorithm 1, line 12) is run like on the lab set-up: the robot is homed at
+``qhat(0)`` and settles under the first feedforward sample, then the controller runs at
+``control_rate`` with zero-order hold -- it sees the (quantized, noisy) measurement at each
+sample instant, its command is held while the robot advances ``1/control_rate``.  Between
+trials ``learner.update()`` computes the next feedforward (line 14).
+
+:func:`run_baseline_pii` runs the paper's high-gain PII feedback (28) on the same robot.
+"""
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from soft_ilc_ros.errors import ConfigError
+from soft_ilc_ros.ilc.filters import VelocityFilter
+from soft_ilc_ros.ilc.learner import (ILCLearner, OnlineController, RobustOptions, TrialResult,
+                                      feedback_rms, tracking_error_E)
+
+__all__ = ['TrialSeries', 'ExperimentResult', 'BaselineResult', 'PIIController',
+           'run_experiment', 'run_baseline_pii', 'replay_trial', 'make_learner', 'make_robot',
+           'run_trial', 'without_obstacle']
+
+
+@dataclass
+class TrialSeries:
+    """Time series of one trial on the control grid (arrays (N, J) unless noted)."""
+
+    t: np.ndarray                 # (N,)
+    qhat: np.ndarray
+    q: np.ndarray
+    r: np.ndarray
+    r_ff: np.ndarray
+    r_fb: np.ndarray
+    d: np.ndarray
+    contact_force: np.ndarray     # (N,) magnitude in N (0 without obstacle)
+    k: int = 0
+
+    @property
+    def peak_contact_force(self) -> float:
+        return float(np.max(self.contact_force)) if self.contact_force.size else 0.0
+
+
+@dataclass
+class ExperimentResult:
+    """Outcome of :func:`run_experiment`.
+
+    ``iterations`` are the per-trial figures; ``first`` / ``last`` the time series of the
+    first and last trial; ``learner`` holds the learned feedforward for replays.
+    """
+
+    iterations: list
+    gains: list
+    first: TrialSeries
+    last: TrialSeries
+    R: list
+    delta: list
+    learner: ILCLearner
+    updates: list = field(default_factory=list)
+    wall_time_s: float = 0.0
+
+    @property
+    def E(self) -> np.ndarray:
+        return np.array([it.E for it in self.iterations])
+
+    @property
+    def feedback_rms(self) -> np.ndarray:
+        return np.array([it.feedback_rms for it in self.iterations])
+
+    def reduction(self, k: int | None = None) -> float:
+        """Relative error reduction 1 - min_{j<=k} E(j) / E(1) (k = all by default)."""
+        E = self.E if k is None else self.E[:k]
+        return float(1.0 - np.min(E) / E[0])
+
+
+@dataclass
+class BaselineResult:
+    """Outcome of :func:`run_baseline_pii` (one trial of the PII feedback (28))."""
+
+    result: TrialResult
+    series: TrialSeries
+    delta: list
+
+
+def _import_sim():
+    from soft_ilc_ros.sim.robot import SimulatedRobot
+    return SimulatedRobot
+
+
+def make_robot(sim):
+    """A fresh SimulatedRobot from a SimDriverConfig (or a bare RobotConfig)."""
+    SimulatedRobot = _import_sim()
+    robot_cfg = getattr(sim, 'robot', sim)
+    return SimulatedRobot(robot_cfg)
+
+
+def without_obstacle(sim):
+    """Copy of a SimDriverConfig / RobotConfig with the obstacle removed (learning phase)."""
+    if hasattr(sim, 'robot') and dataclasses.is_dataclass(sim):
+        return dataclasses.replace(sim, robot=without_obstacle(sim.robot))
+    obstacle = getattr(sim, 'obstacle', None)
+    if obstacle is None:
+        return sim
+    if dataclasses.is_dataclass(obstacle) and hasattr(obstacle, 'enabled'):
+        return dataclasses.replace(sim, obstacle=dataclasses.replace(obstacle, enabled=False))
+    return dataclasses.replace(sim, obstacle=None)
+
+
+def make_learner(ctrl, R: float | None = None, options: RobustOptions | None = None, store=None,
+                 reference=None):
+    """Synthesize the gains of a ControllerConfig and build its :class:`ILCLearner`.
+
+    ``R`` overrides the config's R / delta; ``options`` its robust options.
+    """
+    from soft_ilc_ros.ilc.gains import synthesize
+    ref = ctrl.reference() if reference is None else reference
+    d = ctrl.stiffness_samples(ref)
+    if R is not None:
+        gains = synthesize(ctrl.models, ref, d, ctrl.Q, R=float(R), epsilon=ctrl.epsilon)
+    else:
+        gains = synthesize(ctrl.models, ref, d, ctrl.Q, R=ctrl.R, delta=ctrl.delta,
+                           epsilon=ctrl.epsilon)
+    info = {'trajectory': ctrl.trajectory.to_dict(), 'stiffness': ctrl.stiffness.to_dict()}
+    return ILCLearner(ctrl.joints, ctrl.models, ref, d, gains,
+                      options=options if options is not None else ctrl.robust,
+                      alpha=ctrl.alpha, store=store, velocity_cutoff_hz=ctrl.velocity_filter_cutoff,
+                      task_info=info)
+
+
+def run_trial(robot, controller, t, qhat, d, settle_time: float, r_hold=None, k: int = 0):
+    """Run one trial of any controller with ``start(q0)``/``step(idx, q)`` on ``robot``.
+
+    The robot is reset at ``qhat[0]`` (homing) and settles for ``settle_time`` s under the
+    command ``(r_hold, d[0])``; then, for each grid sample, the controller gets the measured
+    position and its command is held (ZOH) for one sample period.
+
+    Returns
+    -------
+    TrialSeries
+        With ``r_ff``/``r_fb`` taken from the controller if it records them (else r / 0).
+    """
+    N = len(t)
+    dt = float(t[1] - t[0])
+    robot.reset(np.array(qhat[0], float), d=np.array(d[0], float))
+    robot.set_command(np.array(qhat[0] if r_hold is None else r_hold, float), np.array(d[0], float))
+    if settle_time > 0:
+        robot.advance(settle_time)
+    m = robot.measure()
+    controller.start(np.array(m.q, float))
+    J = qhat.shape[1]
+    q = np.empty((N, J))
+    r = np.empty((N, J))
+    force = np.zeros(N)
+    for idx in range(N):
+        if idx:
+            robot.advance(dt)                 # ZOH: command held for one control period
+        m = robot.measure()
+        q[idx] = m.q
+        force[idx] = float(np.max(np.atleast_1d(getattr(m, 'contact_force', 0.0))))
+        r_cmd, d_cmd = controller.step(idx, q[idx])
+        r[idx] = r_cmd
+        robot.set_command(np.asarray(r_cmd, float), np.asarray(d_cmd, float))
+    r_ff = getattr(controller, 'r_ff', r)
+    r_fb = getattr(controller, 'r_fb', np.zeros_like(r))
+    return TrialSeries(t=np.asarray(t), qhat=np.asarray(qhat), q=q, r=r, r_ff=np.array(r_ff),
+                       r_fb=np.array(r_fb), d=np.asarray(d), contact_force=force, k=k)
+
+
+def run_experiment(ctrl, sim, iterations: int, R: float | None = None,
+                   progress: Callable[[TrialResult], None] | None = None, out_dir=None,
+                   options: RobustOptions | None = None, learner: ILCLearner | None = None,
+                   fresh: bool = True) -> ExperimentResult:
+    """Learn a task offline on the simulated robot (Algorithm 1).
+
+    Parameters
+    ----------
+    ctrl : ControllerConfig
+        Controller side (models, trajectory, d, Q, R/delta, robust options, control_rate).
+    sim : SimDriverConfig or RobotConfig
+        The simulated robot (the truth, with the lab imperfections).
+    iterations : int
+        Number of trials (>= 1); stops earlier when ``ctrl.error_threshold > 0`` is reached.
+    R : float, optional
+        Overrides ``ctrl.R`` / ``ctrl.delta``.
+    progress : callable, optional
+        Called with each trial's :class:`TrialResult` (after its update).
+    out_dir : path, optional
+        Storage directory of the learner state (:class:`LearnerStore`); ``None`` keeps it in memory.
+    options : RobustOptions, optional
+        Overrides ``ctrl.robust``.
+    learner : ILCLearner, optional
+        Continue with this learner instead of building one.
+    fresh : bool
+        With ``out_dir``: start from r0 even if the store holds learning for this task.
+    """
+    if int(iterations) != iterations or iterations < 1:
+        raise ConfigError(f'iterations: must be an integer >= 1, got {iterations!r}')
+    t_start = time.perf_counter()
+    if learner is None:
+        store = None
+        if out_dir is not None:
+            from soft_ilc_ros.ilc.store import LearnerStore
+            store = LearnerStore(out_dir)
+        learner = make_learner(ctrl, R=R, options=options, store=store)
+        if fresh and store is not None:
+            learner.reset()
+    robot = make_robot(sim)
+    vf = VelocityFilter(learner.n_joints, learner.dt, ctrl.velocity_filter_cutoff)
+    controller = OnlineController(learner, vf, abort_error=getattr(ctrl, 'abort_error', None))
+    results, updates = [], []
+    first = last = None
+    for _ in range(int(iterations)):
+        k = learner.iteration
+        series = run_trial(robot, controller, learner.t, learner.qhat, learner.d,
+                           ctrl.settle_time, r_hold=learner.feedforward()[0], k=k)
+        res = controller.finish()
+        if not res.aborted:
+            updates.append(learner.update())
+        results.append(res)
+        if first is None:
+            first = series
+        last = series
+        if progress is not None:
+            progress(res)
+        if res.aborted:
+            break
+        if ctrl.error_threshold > 0 and res.E <= ctrl.error_threshold:
+            break
+    return ExperimentResult(iterations=results, gains=learner.gains, first=first, last=last,
+                            R=[float(g.R) for g in learner.gains], delta=list(learner.delta),
+                            learner=learner, updates=updates,
+                            wall_time_s=time.perf_counter() - t_start)
+
+
+def replay_trial(learner: ILCLearner, sim, settle_time: float = 1.0,
+                 velocity_cutoff_hz: float | None = None) -> tuple[TrialResult, TrialSeries]:
+    """One trial with the learner's current feedforward and its feedback, without learning.
+
+    Used for the impact test (Exp. 1 step 2): the inputs learned without the obstacle are
+    replayed on a robot with the obstacle.
+    """
+    robot = make_robot(sim)
+    vf = VelocityFilter(learner.n_joints, learner.dt,
+                        velocity_cutoff_hz or learner.velocity_cutoff_hz)
+    controller = OnlineController(learner, vf)
+    series = run_trial(robot, controller, learner.t, learner.qhat, learner.d, settle_time,
+                       r_hold=learner.feedforward()[0], k=learner.iteration)
+    res = controller.finish()
+    learner.discard_trial()                    # a replay is never learned from
+    return res, series
+
+
+class PIIController:
+    """The paper's "purely feedback" PII law (28), per joint, discretised at the sample rate.
+
+    Implemented exactly as printed, with no feedforward of qhat::
+
+        r(t) = kp xi(t) + ki int xi dt + kii int int xi dt,   xi = qhat - q     (28)
+
+    (kp, ki, kii) = (2, 2, 0.3) in the paper; integrals are running (rectangle) sums from the
+    start of the trial.  ``delta`` of this law is ``kp * sigma`` (1.6 N m/rad for the qbmove at
+    d = 0, the 1.61 the paper reports, which confirms the proportional gain on xi).
+    """
+
+    def __init__(self, t, qhat, d, kp=2.0, ki=2.0, kii=0.3):
+        self.t, self.qhat, self.d = np.asarray(t), np.asarray(qhat), np.asarray(d)
+        self.dt = float(self.t[1] - self.t[0])
+        self.kp, self.ki, self.kii = float(kp), float(ki), float(kii)
+
+    def start(self, q0):
+        J = self.qhat.shape[1]
+        self.i1 = np.zeros(J)
+        self.i2 = np.zeros(J)
+        self.r_ff = np.zeros_like(self.qhat)
+        self.r_fb = np.zeros_like(self.qhat)
+
+    def step(self, idx, q):
+        xi = self.qhat[idx] - np.asarray(q, float)
+        self.i1 = self.i1 + xi * self.dt                    # int xi
+        self.i2 = self.i2 + self.i1 * self.dt               # int int xi
+        r = self.kp * xi + self.ki * self.i1 + self.kii * self.i2     # (28)
+        self.r_fb[idx] = r
+        return r, self.d[idx].copy()
+
+
+def run_baseline_pii(ctrl, sim, gains=None) -> BaselineResult:
+    """One trial of the high-gain PII feedback (28) on the same robot (impact comparison).
+
+    Gains from ``ctrl.pii_gains`` (paper: 2, 2, 0.3); ``delta`` per joint is ``kp * max sigma``
+    evaluated on the reference with the controller's spring model.
+    """
+    ref = ctrl.reference()
+    d = ctrl.stiffness_samples(ref)
+    kp, ki, kii = ctrl.pii_gains
+    pii = PIIController(ref.t, ref.q, d, kp, ki, kii)
+    robot = make_robot(sim)
+    series = run_trial(robot, pii, ref.t, ref.q, d, ctrl.settle_time, r_hold=ref.q[0])
+    q = series.q
+    J = q.shape[1]
+    res = TrialResult(
+        k=1, E=tracking_error_E(ref.t, ref.q, q), feedback_rms=feedback_rms(series.r),
+        max_abs_e=float(np.max(np.abs(ref.q - q))), delta=[], per_joint={
+            'E': [tracking_error_E(ref.t, ref.q[:, i], q[:, i]) for i in range(J)],
+            'feedback_rms': [feedback_rms(series.r[:, i]) for i in range(J)],
+            'max_abs_e': np.max(np.abs(ref.q - q), axis=0).tolist()})
+    delta = []
+    for i, m in enumerate(ctrl.models):
+        sigma = np.asarray(m.spring.stiffness(np.zeros(len(ref.t)), d[:, i]), float)
+        delta.append(float(kp * np.max(sigma)))           # (9): |dpsi/dq| = kp at phi = 0
+    res.delta = delta
+    return BaselineResult(result=res, series=series, delta=delta)

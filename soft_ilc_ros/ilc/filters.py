@@ -1,0 +1,136 @@
+"""Signal filters of the learning controller (pure numpy/scipy, no ROS).
+
+* :class:`VelocityFilter` -- causal "dirty derivative" that estimates joint velocities from
+  position-only measurements, as the paper does ("estimated through an high-pass filtering of
+  the measured position", Sec. IV).  Used on-line, sample by sample.
+* :func:`zero_phase_lowpass` -- non-causal Butterworth low-pass run forwards and backwards
+  (filtfilt).  Used off-line as the ILC "Q-filter" on the learned update and to compute a
+  zero-phase derivative of a recorded trial.
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy import signal
+
+from soft_ilc_ros.errors import ConfigError
+
+__all__ = ['VelocityFilter', 'zero_phase_lowpass', 'zero_phase_derivative']
+
+
+def _check_positive(name: str, value: float) -> float:
+    try:
+        value = float(value)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f'{name}: must be a number > 0, got {value!r}') from exc
+    if not np.isfinite(value) or value <= 0.0:
+        raise ConfigError(f'{name}: must be a finite number > 0, got {value!r}')
+    return value
+
+
+class VelocityFilter:
+    """Causal first-order filtered derivative ``v = s*wc/(s + wc) q`` per joint.
+
+    Discretised with the backward-Euler rule, which is stable and free of ringing for every
+    cutoff (``cutoff -> inf`` gives the plain backward difference)::
+
+        v_k = (v_{k-1} + wc (q_k - q_{k-1})) / (1 + wc dt)
+
+    Parameters
+    ----------
+    n_joints : int
+        Number of joints (columns) filtered independently.
+    dt : float
+        Sample period in s (1 / control_rate).
+    cutoff_hz : float
+        -3 dB corner of the high-pass in Hz (``velocity_filter_cutoff``, default 15 Hz).
+    """
+
+    def __init__(self, n_joints: int, dt: float, cutoff_hz: float = 15.0):
+        if int(n_joints) != n_joints or n_joints < 1:
+            raise ConfigError(f'n_joints: must be an integer >= 1, got {n_joints!r}')
+        self.n_joints = int(n_joints)
+        self.dt = _check_positive('dt', dt)
+        self.cutoff_hz = _check_positive('velocity_filter_cutoff', cutoff_hz)
+        wc_dt = 2.0 * np.pi * self.cutoff_hz * self.dt
+        self._a = 1.0 / (1.0 + wc_dt)                 # pole of the discrete filter
+        self._b = (2.0 * np.pi * self.cutoff_hz) / (1.0 + wc_dt)
+        self._q_prev = np.zeros(self.n_joints)
+        self._v = np.zeros(self.n_joints)
+
+    def reset(self, q0, qd0=None) -> None:
+        """Start a new trial at rest at position ``q0`` (or with velocity ``qd0``)."""
+        self._q_prev = self._vector('q0', q0)
+        self._v = np.zeros(self.n_joints) if qd0 is None else self._vector('qd0', qd0)
+
+    def step(self, q) -> np.ndarray:
+        """Feed one position sample (J,) and return the velocity estimate (J,)."""
+        q = self._vector('q', q)
+        self._v = self._a * self._v + self._b * (q - self._q_prev)
+        self._q_prev = q
+        return self._v.copy()
+
+    def filter(self, q, qd0=None) -> np.ndarray:
+        """Run the causal filter over a whole record ``q`` (N, J) from ``q[0]`` (velocity ``qd0``, default 0)."""
+        q = np.asarray(q, dtype=float)
+        if q.ndim != 2 or q.shape[1] != self.n_joints:
+            raise ConfigError(f'q: expected shape (N, {self.n_joints}), got {q.shape}')
+        out = np.empty_like(q)
+        self.reset(q[0], qd0)
+        for i in range(q.shape[0]):
+            out[i] = self.step(q[i])
+        return out
+
+    def _vector(self, name, x) -> np.ndarray:
+        x = np.asarray(x, dtype=float).reshape(-1)
+        if x.shape != (self.n_joints,):
+            raise ConfigError(f'{name}: expected {self.n_joints} values, got shape {x.shape}')
+        if not np.all(np.isfinite(x)):
+            raise ConfigError(f'{name}: must be finite, got {x.tolist()}')
+        return x.copy()
+
+
+def zero_phase_lowpass(x, dt: float, cutoff_hz: float | None, order: int = 2) -> np.ndarray:
+    """Zero-phase Butterworth low-pass (forward-backward, the ILC "Q-filter").
+
+    Parameters
+    ----------
+    x : array_like, shape (N,) or (N, J)
+        Signal(s), time-major; columns are filtered independently.
+    dt : float
+        Sample period in s.
+    cutoff_hz : float or None
+        Cutoff in Hz.  ``None`` or a cutoff at/above Nyquist returns an unfiltered copy.
+    order : int
+        Order of the single-pass filter (the zero-phase magnitude is its square).
+
+    Returns
+    -------
+    numpy.ndarray
+        Filtered copy, same shape as ``x``.  Signals shorter than 2 samples are returned as is;
+        short signals use a padding shortened to fit (robust, never raises on length).
+    """
+    x = np.asarray(x, dtype=float)
+    dt = _check_positive('dt', dt)
+    if cutoff_hz is None:
+        return x.copy()
+    cutoff_hz = _check_positive('q_filter_cutoff', cutoff_hz)
+    nyquist = 0.5 / dt
+    n = x.shape[0] if x.ndim else 0
+    if cutoff_hz >= nyquist or n < 2:
+        return x.copy()
+    sos = signal.butter(int(order), cutoff_hz / nyquist, output='sos')
+    # odd padding keeps value and slope at the ends; pad about one filter time constant
+    padlen = min(n - 1, max(3 * (2 * len(sos) + 1), int(np.ceil(1.0 / (cutoff_hz * dt)))))
+    return signal.sosfiltfilt(sos, x, axis=0, padtype='odd', padlen=padlen)
+
+
+def zero_phase_derivative(x, dt: float, cutoff_hz: float | None = None) -> np.ndarray:
+    """Time derivative of a recorded signal without phase lag.
+
+    Low-passes ``x`` with :func:`zero_phase_lowpass` (if ``cutoff_hz`` is given), then takes
+    second-order central differences (``numpy.gradient``).
+    """
+    x = zero_phase_lowpass(x, dt, cutoff_hz)
+    if x.shape[0] < 2:
+        return np.zeros_like(x)
+    return np.gradient(x, _check_positive('dt', dt), axis=0, edge_order=2 if x.shape[0] > 2 else 1)

@@ -1,0 +1,276 @@
+"""Learning law of Algorithm 1 / (24) and its robust options, against exact truth.
+
+A static plant q = r + w(t) (w unknown) with position-only gains K_on = [kp, 0],
+K_off = [ko, 0] gives the exact error recursion e^{k+1} = (1 - ko)/(1 + kp) e^k, which the
+plain law must reproduce to rounding.
+"""
+import tracemalloc
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from soft_ilc_ros.errors import ConfigError, StateError
+from soft_ilc_ros.ilc.filters import VelocityFilter
+from soft_ilc_ros.ilc.learner import (ILCLearner, OnlineController, RobustOptions, feedback_rms,
+                                      tracking_error_E)
+
+
+def make_task(n=201, joints=2, kp=0.5, ko=1.9, t_f=2.0):
+    t = np.linspace(0, t_f, n)
+    qhat = np.stack([np.sin(t + j) * 0.3 for j in range(joints)], axis=1)
+    qhat_d = np.stack([np.cos(t + j) * 0.3 for j in range(joints)], axis=1)
+    ref = SimpleNamespace(t=t, q=qhat, qd=qhat_d, qdd=-qhat)
+    gains = [SimpleNamespace(t=t, r0=qhat[:, j].copy(), K_on=np.c_[np.full(n, kp), np.zeros(n)],
+                             K_off=np.c_[np.full(n, ko), np.zeros(n)], delta=0.1 * (j + 1),
+                             R=1.0, Q=np.diag([1.0, 0.01]), epsilon=0.9) for j in range(joints)]
+    models = [SimpleNamespace(inertia=0.005, damping=0.02, load_torque=0.0, spring=None)] * joints
+    d = np.zeros((n, joints))
+    return [f'j{j}' for j in range(joints)], models, ref, d, gains
+
+
+def static_trial(learner, w):
+    """Solve q = r + w with r = r_ff + kp (qhat - q) exactly (velocity gains are zero)."""
+    kp = learner.K_on[:, :, 0]
+    q = (learner.feedforward() + kp * learner.qhat + w) / (1 + kp)
+    r = q - w
+    # the on-line law reproduces the same r sample by sample
+    for idx in (0, len(q) // 2, len(q) - 1):
+        r_idx, _, _ = learner.online(idx, q[idx], np.zeros(learner.n_joints))
+        np.testing.assert_allclose(r_idx, r[idx])
+    return learner.finish_trial(q, np.zeros_like(q), r)
+
+
+def test_metrics_match_definitions():
+    t = np.linspace(0, 2, 5)
+    qhat = np.zeros((5, 2))
+    q = np.c_[np.full(5, 0.1), np.full(5, -0.3)]
+    assert tracking_error_E(t, qhat, q) == pytest.approx((0.1 * 2 + 0.3 * 2) / (2 * 2))   # (26)
+    assert feedback_rms(np.array([3.0, -4.0])) == pytest.approx(np.sqrt(12.5))
+
+
+def test_plain_law_reproduces_exact_contraction():
+    joints, models, ref, d, gains = make_task(kp=0.5, ko=1.9)
+    L = ILCLearner(joints, models, ref, d, gains, options=RobustOptions.plain(offline_velocity='online'))
+    w = 0.05 + 0.1 * np.sin(3 * ref.t)[:, None] * np.ones((1, 2))
+    Es = []
+    for _ in range(6):
+        res = static_trial(L, w)
+        Es.append(res.E)
+        L.update()
+    ratios = np.array(Es[1:]) / np.array(Es[:-1])
+    np.testing.assert_allclose(ratios, abs(1 - 1.9) / 1.5, rtol=1e-9)
+    assert L.iteration == 7 and len(L.history) == 6
+
+
+def test_update_equals_alpha_r_plus_Koff_e():
+    joints, models, ref, d, gains = make_task()
+    L = ILCLearner(joints, models, ref, d, gains, alpha=0.9,
+                   options=RobustOptions.plain(offline_velocity='online'))
+    rng = np.random.default_rng(0)
+    q = ref.q + 0.01 * rng.standard_normal(ref.q.shape)
+    qd = ref.qd + 0.1 * rng.standard_normal(ref.q.shape)
+    r = L.feedforward() + 0.02
+    L.finish_trial(q, qd, r)
+    L.update()
+    e = np.stack([ref.q - q, ref.qd - qd], -1)
+    expected = 0.9 * r + np.einsum('njc,njc->nj', L.K_off, e)          # Algorithm 1, line 14
+    np.testing.assert_allclose(L.feedforward(), expected, atol=1e-12)
+
+
+def test_joints_never_mix():
+    joints, models, ref, d, gains = make_task(joints=2)
+    a = ILCLearner(joints, models, ref, d, gains, options=RobustOptions(keep_best=False))
+    b = ILCLearner(joints, models, ref, d, gains, options=RobustOptions(keep_best=False))
+    q = ref.q.copy() + 0.01
+    qb = q.copy()
+    qb[:, 1] += 0.2 * np.sin(7 * ref.t)                 # only joint 1 differs
+    for L, qq in ((a, q), (b, qb)):
+        L.finish_trial(qq, np.zeros_like(qq), L.feedforward())
+        L.update()
+    np.testing.assert_array_equal(a.feedforward()[:, 0], b.feedforward()[:, 0])
+    assert not np.allclose(a.feedforward()[:, 1], b.feedforward()[:, 1])
+    ra = a.online(10, q[10], np.zeros(2))[0]
+    rb = b.online(10, qb[10], np.zeros(2))[0]
+    assert ra[0] == rb[0]
+
+
+def test_single_joint_subset_learner_matches_the_column_of_a_full_one():
+    joints, models, ref, d, gains = make_task(joints=2)
+    full = ILCLearner(joints, models, ref, d, gains)
+    sub_ref = SimpleNamespace(t=ref.t, q=ref.q[:, 1:], qd=ref.qd[:, 1:])
+    sub = ILCLearner(joints[1:], models[1:], sub_ref, d[:, 1:], gains[1:])
+    q = ref.q + 0.02 * np.cos(2 * ref.t)[:, None]
+    full.finish_trial(q, np.zeros_like(q), full.feedforward())
+    sub.finish_trial(q[:, 1:], np.zeros((len(q), 1)), sub.feedforward())
+    full.update(), sub.update()
+    np.testing.assert_allclose(full.feedforward()[:, 1], sub.feedforward()[:, 0], atol=1e-12)
+
+
+def test_q_filter_keeps_measurement_noise_out_of_the_feedforward():
+    joints, models, ref, d, gains = make_task(n=401)
+    rng = np.random.default_rng(1)
+    noise = 0.01 * rng.standard_normal(ref.q.shape)
+    out = {}
+    for name, opt in (('plain', RobustOptions.plain(offline_velocity='online')),
+                      ('q', RobustOptions(q_filter_cutoff_hz=2.0, keep_best=False,
+                                          offline_velocity='online'))):
+        L = ILCLearner(joints, models, ref, d, gains, options=opt)
+        L.finish_trial(ref.q + noise, ref.qd, L.feedforward())
+        L.update()
+        out[name] = np.std(np.diff(L.feedforward() - L.r0, axis=0))
+    assert out['q'] < 0.05 * out['plain']
+
+
+def test_roll_back_restores_best_and_shrinks_gain():
+    joints, models, ref, d, gains = make_task()
+    opt = RobustOptions(q_filter_cutoff_hz=None, keep_best=True, rollback_tolerance=1.05,
+                        gain_shrink=0.5, offline_velocity='online')
+    L = ILCLearner(joints, models, ref, d, gains, options=opt)
+    good = ref.q - 0.01
+    L.finish_trial(good, ref.qd, L.feedforward())
+    L.update()
+    ff_after_good = L.feedforward()
+    bad = ref.q - 0.05                                   # E five times the best -> roll back
+    L.finish_trial(bad, ref.qd, L.feedforward())
+    info = L.update()
+    assert info['rolled_back'] and info['best_k'] == 1 and L.gain_scale == 0.5
+    # r_ff^3 = r_ff^1 + 0.5 (r_fb^1 + K_off e^1): re-learned from the best trial at half gain
+    incr = ff_after_good - L.r0
+    np.testing.assert_allclose(L.feedforward(), L.r0 + 0.5 * incr, atol=1e-12)
+    # a trial within tolerance of the best is learned from normally
+    L.finish_trial(ref.q - 0.0101, ref.qd, L.feedforward())
+    assert not L.update()['rolled_back']
+
+
+def test_dead_zone_and_leak():
+    joints, models, ref, d, gains = make_task()
+    L = ILCLearner(joints, models, ref, d, gains, options=RobustOptions(
+        q_filter_cutoff_hz=None, keep_best=False, dead_zone=0.02, offline_velocity='online'))
+    L.finish_trial(ref.q - 0.01, ref.qd, L.feedforward())      # inside the dead zone
+    L.update()
+    np.testing.assert_array_equal(L.feedforward(), L.r0)
+    L2 = ILCLearner(joints, models, ref, d, gains, options=RobustOptions(
+        q_filter_cutoff_hz=None, keep_best=False, leak=0.5, offline_velocity='online'))
+    L2._r_ff = L2.r0 + 0.1
+    L2.finish_trial(ref.q, ref.qd, L2.feedforward())            # zero error
+    L2.update()
+    np.testing.assert_allclose(L2.feedforward(), L2.r0 + 0.05)
+
+
+def test_online_controller_loop_on_a_static_plant():
+    joints, models, ref, d, gains = make_task(n=101, joints=1)
+    L = ILCLearner(joints, models, ref, d, gains, options=RobustOptions.plain())
+    ctrl = OnlineController(L, VelocityFilter(1, L.dt, 15.0))
+    ctrl.start(ref.q[0])
+    w = 0.03
+    q = ref.q[0].copy()
+    for idx in range(L.n_samples):
+        r, dd = ctrl.step(idx, q)
+        assert dd.shape == (1,)
+        q = r + w                                      # plant responds for the next sample
+    res = ctrl.finish()
+    assert res.k == 1 and res.E > 0 and not res.aborted and res.delta == [0.1]
+    np.testing.assert_allclose(ctrl.r - ctrl.r_ff, ctrl.r_fb)
+    L.update()
+    assert L.iteration == 2
+
+
+def test_abort_is_reported_and_not_learned_from():
+    joints, models, ref, d, gains = make_task(n=51, joints=1)
+    L = ILCLearner(joints, models, ref, d, gains)
+    ctrl = OnlineController(L, abort_error=0.1)
+    ctrl.start(ref.q[0])
+    for idx in range(L.n_samples):
+        ctrl.step(idx, ref.q[idx] + (0.5 if idx > 20 else 0.0))
+    res = ctrl.finish()
+    assert res.aborted and 'abort_error' in res.reason
+    with pytest.raises(StateError, match='no finished trial'):
+        L.update()
+
+
+def test_missing_samples_are_interpolated():
+    joints, models, ref, d, gains = make_task(n=11, joints=1)
+    L = ILCLearner(joints, models, ref, d, gains)
+    ctrl = OnlineController(L)
+    ctrl.start(ref.q[0])
+    for idx in (0, 1, 2, 5, 10):
+        ctrl.step(idx, ref.q[idx])
+    ctrl.finish()
+    assert np.all(np.isfinite(ctrl.q))
+
+
+def test_bad_inputs_are_rejected_with_names():
+    joints, models, ref, d, gains = make_task()
+    with pytest.raises(ConfigError, match='alpha'):
+        ILCLearner(joints, models, ref, d, gains, alpha=1.5)
+    with pytest.raises(ConfigError, match='robust.rollback_tolerance'):
+        RobustOptions(rollback_tolerance=0.9)
+    with pytest.raises(ConfigError, match='robust.gain'):
+        RobustOptions(gain=2.0)
+    with pytest.raises(ConfigError, match='robust: unknown'):
+        RobustOptions.from_dict({'bogus': 1})
+    L = ILCLearner(joints, models, ref, d, gains)
+    with pytest.raises(ConfigError, match=r'q: expected shape \(201, 2\)'):
+        L.finish_trial(np.zeros((3, 2)), np.zeros((3, 2)), np.zeros((3, 2)))
+    bad = ref.q.copy()
+    bad[7, 1] = np.nan
+    with pytest.raises(ConfigError, match='sample 7, joint 1'):
+        L.finish_trial(bad, ref.qd, ref.q)
+    with pytest.raises(StateError):
+        L.update()
+    gains[0].K_on = np.zeros((5, 2))
+    with pytest.raises(ConfigError, match=r'gains\[0\].K_on'):
+        ILCLearner(joints, models, ref, d, gains)
+
+
+def test_memory_does_not_grow_with_iterations(tmp_path):
+    from soft_ilc_ros.ilc.store import LearnerStore
+    joints, models, ref, d, gains = make_task(n=4001, joints=3)
+    L = ILCLearner(joints, models, ref, d, gains, store=LearnerStore(tmp_path))
+    q = ref.q + 0.01
+
+    def one():
+        L.finish_trial(q, ref.qd, L.feedforward())
+        L.update()
+    for _ in range(3):
+        one()
+    tracemalloc.start()
+    base, _ = tracemalloc.get_traced_memory()
+    for _ in range(20):
+        one()
+    now, _ = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    # 20 iterations of 4001 x 3 samples would hold > 20 * 4001 * 3 * 8 * 5 bytes = 9.6 MB
+    assert now - base < 200_000
+
+
+def test_trial_result_metrics_match_the_definitions():
+    joints, models, ref, d, gains = make_task(joints=2)
+    L = ILCLearner(joints, models, ref, d, gains)
+    q = ref.q + np.c_[0.01 * np.sin(ref.t), -0.03 * np.ones_like(ref.t)]
+    r = L.feedforward() + np.c_[np.full_like(ref.t, 0.002), np.zeros_like(ref.t)]
+    res = L.finish_trial(q, ref.qd, r)
+    assert res.E == pytest.approx(tracking_error_E(ref.t, ref.q, q))                  # (26)
+    assert res.per_joint['E'][1] == pytest.approx(0.03)
+    assert res.feedback_rms == pytest.approx(feedback_rms(r - L.feedforward()))
+    assert res.per_joint['feedback_rms'] == pytest.approx([0.002, 0.0])
+    assert res.max_abs_e == pytest.approx(0.03) and res.delta == [0.1, 0.2]
+
+
+@pytest.mark.parametrize('filtered', [True, False])
+def test_perfect_tracking_gives_zero_feedback_only_with_filtered_reference_velocity(filtered):
+    joints, models, ref, d, gains = make_task(n=201, joints=1)
+    for g in gains:                                    # a velocity gain, so e_v matters
+        g.K_on = np.c_[np.full(201, 0.4), np.full(201, 0.1)]
+    L = ILCLearner(joints, models, ref, d, gains,
+                   options=RobustOptions(filtered_reference_velocity=filtered), velocity_cutoff_hz=15.0)
+    ctrl = OnlineController(L)
+    ctrl.start(ref.q[0])
+    for idx in range(L.n_samples):
+        ctrl.step(idx, ref.q[idx])                     # the robot is exactly on qhat
+    peak = np.max(np.abs(ctrl.r_fb))
+    if filtered:
+        assert peak < 1e-12                           # e_v = H (qhat - q) = 0
+    else:
+        assert peak > 1e-4                            # the filter lag shows up as a fake error

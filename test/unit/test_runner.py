@@ -1,0 +1,153 @@
+"""Offline experiment loop: homing, ZOH sampling, updates, persistence, PII baseline (28)."""
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from soft_ilc_ros.errors import ConfigError
+from soft_ilc_ros.experiment import runner
+from soft_ilc_ros.experiment.runner import (PIIController, run_baseline_pii, run_experiment,
+                                            run_trial, without_obstacle)
+from soft_ilc_ros.params import load_experiment
+
+
+@pytest.fixture(scope='module')
+def exp1(config_dir_module):
+    return load_experiment(config_dir_module / 'paper_exp1.yaml')
+
+
+@pytest.fixture(scope='module')
+def config_dir_module():
+    from pathlib import Path
+    return Path(__file__).resolve().parents[2] / 'config'
+
+
+class FakeRobot:
+    """Records the calls the runner makes; first-order plant q <- q + 0.5 (r - q) per advance."""
+
+    def __init__(self):
+        self.calls = []
+        self.q = np.zeros(1)
+        self.r = np.zeros(1)
+
+    def reset(self, q, qd=None, d=None):
+        self.calls.append(('reset', np.array(q).tolist()))
+        self.q = np.array(q, float)
+
+    def set_command(self, r, d):
+        self.calls.append(('cmd', float(r[0])))
+        self.r = np.array(r, float)
+
+    def advance(self, duration):
+        self.calls.append(('advance', round(duration, 9)))
+        self.q = self.q + 0.5 * (self.r - self.q)
+
+    def measure(self):
+        self.calls.append(('measure',))
+        return SimpleNamespace(q=self.q.copy(), contact_force=0.0)
+
+
+class EchoController:
+    def start(self, q0):
+        self.q0 = q0
+
+    def step(self, idx, q):
+        return np.array([1.0 + idx]), np.array([0.0])
+
+
+def test_run_trial_homes_settles_and_holds_each_command_one_period():
+    t = np.linspace(0, 0.03, 4)                       # dt = 10 ms
+    qhat = np.full((4, 1), 0.2)
+    robot = FakeRobot()
+    ser = run_trial(robot, EchoController(), t, qhat, np.zeros((4, 1)), settle_time=0.5, r_hold=[0.25])
+    calls = robot.calls
+    assert calls[0] == ('reset', [0.2]) and calls[1] == ('cmd', 0.25) and calls[2] == ('advance', 0.5)
+    body = [c for c in calls[4:] if c[0] != 'measure']
+    # command of sample idx is held while the robot advances exactly one control period
+    assert body == [('cmd', 1.0), ('advance', 0.01), ('cmd', 2.0), ('advance', 0.01), ('cmd', 3.0),
+                    ('advance', 0.01), ('cmd', 4.0)]
+    np.testing.assert_allclose(ser.r[:, 0], [1, 2, 3, 4])
+    # the controller saw the measurement taken after each advance: settle 0.2 -> 0.225, then
+    # one period under r = 1 -> 0.6125
+    assert ser.q[0, 0] == pytest.approx(0.225) and ser.q[1, 0] == pytest.approx(0.6125)
+
+
+def test_pii_law_is_exactly_the_printed_formula():
+    t = np.arange(5) * 0.1
+    qhat = np.ones((5, 1))
+    pii = PIIController(t, qhat, np.zeros((5, 1)), kp=2.0, ki=2.0, kii=0.3)
+    pii.start(np.zeros(1))
+    rs = [pii.step(i, np.zeros(1))[0][0] for i in range(5)]
+    # xi = 1: int xi = (k+1) dt, int int xi = dt^2 (k+1)(k+2)/2 (rectangle sums)   (28)
+    k = np.arange(5)
+    expected = 2.0 + 2.0 * (k + 1) * 0.1 + 0.3 * 0.01 * (k + 1) * (k + 2) / 2
+    np.testing.assert_allclose(rs, expected)
+
+
+def test_run_experiment_learns_and_reports_per_trial(exp1):
+    ctrl, sim = exp1
+    seen = []
+    res = run_experiment(ctrl, sim, iterations=4, progress=seen.append)
+    assert [r.k for r in seen] == [1, 2, 3, 4] and len(res.iterations) == 4
+    assert res.E[-1] < 0.5 * res.E[0]                        # learning works on the lab robot
+    assert res.delta[0] == pytest.approx(0.33, abs=0.01)     # paper: delta = 0.33 for R = 1
+    N = len(ctrl.reference().t)
+    for ser in (res.first, res.last):
+        assert ser.q.shape == ser.r.shape == ser.r_ff.shape == (N, 1)
+        np.testing.assert_allclose(ser.r, ser.r_ff + ser.r_fb, atol=1e-12)
+        assert ser.contact_force.shape == (N,) and ser.peak_contact_force == 0.0
+    assert res.first.k == 1 and res.last.k == 4
+    # first trial runs r0, later ones the learned feedforward
+    np.testing.assert_allclose(res.first.r_ff[:, 0], res.gains[0].r0)
+    assert not np.allclose(res.last.r_ff, res.first.r_ff)
+    assert all(u['compute_s'] >= 0 for u in res.updates)
+
+
+def test_run_experiment_persists_and_resumes(exp1, tmp_path):
+    ctrl, sim = exp1
+    a = run_experiment(ctrl, sim, iterations=2, out_dir=tmp_path)
+    b = run_experiment(ctrl, sim, iterations=1, out_dir=tmp_path, fresh=False)
+    assert b.iterations[0].k == 3
+    np.testing.assert_allclose(b.first.r_ff, a.learner.feedforward())
+    c = run_experiment(ctrl, sim, iterations=1, out_dir=tmp_path)          # fresh: back to r0
+    assert c.iterations[0].k == 1
+
+
+def test_R_override_and_bad_iterations(exp1):
+    ctrl, sim = exp1
+    res = run_experiment(ctrl, sim, iterations=1, R=5.0)
+    assert res.R == [5.0] and res.delta[0] == pytest.approx(0.08, abs=0.01)
+    with pytest.raises(ConfigError, match='iterations'):
+        run_experiment(ctrl, sim, iterations=0)
+
+
+def test_pii_baseline_on_the_same_robot(exp1):
+    ctrl, sim = exp1
+    base = run_baseline_pii(ctrl, sim)
+    assert base.delta[0] == pytest.approx(1.61, abs=0.02)                # paper: 1.61 N m/rad
+    # as printed (no qhat feedforward) the integrators must build up r: it tracks the 0.785 rad
+    # ramp with E ~ 0.08 rad on this robot
+    assert base.result.E < 0.1 and base.result.max_abs_e < 0.25
+    assert base.result.feedback_rms > 0.1                                # purely feedback action
+    np.testing.assert_allclose(base.series.r_fb, base.series.r)
+
+
+def test_without_obstacle(config_dir_module):
+    ctrl, sim = load_experiment(config_dir_module / 'paper_exp1_impact.yaml')
+    free = without_obstacle(sim)
+    assert sim.robot.obstacle.enabled
+    assert free.robot.obstacle is None or not free.robot.obstacle.enabled
+    assert sim.robot.obstacle.enabled                     # the original is untouched
+    assert runner.make_robot(free.robot).n_joints == 1
+
+
+def test_replay_uses_the_learned_input_and_never_learns(config_dir_module):
+    from soft_ilc_ros.experiment.runner import replay_trial
+    ctrl, sim = load_experiment(config_dir_module / 'paper_exp1_impact.yaml')
+    learned = run_experiment(ctrl, without_obstacle(sim), iterations=2)
+    k = learned.learner.iteration
+    res, series = replay_trial(learned.learner, sim, ctrl.settle_time)
+    assert learned.learner.iteration == k and not learned.learner.has_pending_trial
+    np.testing.assert_allclose(series.r_ff, learned.learner.feedforward())
+    assert series.peak_contact_force > 0.5                      # the bar is hit
+    assert res.E > 10 * learned.E[-1]                          # ... and stops the motion

@@ -276,7 +276,6 @@ def test_firmware_ignores_bad_frames_and_answers_with_own_id():
 
 
 def test_sim_robot_plant_backs_the_emulator():
-    pytest.importorskip('soft_ilc_ros.sim.robot')
     from soft_ilc_ros.sim.robot import RobotConfig, SimulatedRobot
     clock = ManualClock()
     plant = SimRobotPlant(SimulatedRobot(RobotConfig(n_joints=2)))

@@ -153,7 +153,6 @@ def test_port_loss_reopens_and_keeps_counters(rig):
 
 
 def test_can_transport_through_python_can_virtual_bus():
-    pytest.importorskip('can')
     emu = QbmoveEmulator(ids=(4,), plant=FirstOrderPlant(1))
     server = emu.serve_can(interface='virtual', channel='test_qbmove_hw')
     hw = QbmoveHardware(QbmoveDriverSettings(transport='can', can_interface='virtual', can_channel='test_qbmove_hw',

@@ -1,0 +1,169 @@
+"""End to end without hardware: the qbmove_driver executable against the firmware emulator on a pty.
+
+The emulator runs in this test process (serving a pseudo-terminal behind a symlink), the driver
+and the controller run as processes (console scripts), talking DDS on loopback in the test's own
+domain.  Signal tests check the emulator's activation state after the driver exited.
+"""
+import json
+import math
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from soft_ilc_ros.qbmove.emulator import FirstOrderPlant, Plant, QbmoveEmulator, SimRobotPlant
+
+pytestmark = pytest.mark.e2e
+
+DRIVER = 'soft_ilc_ros.nodes.qbmove_driver_node'
+CONTROLLER = 'soft_ilc_ros.nodes.controller_node'
+ROOT = Path(__file__).resolve().parents[2]
+
+
+class CoarsePlant(Plant):
+    """Advances the wrapped plant in steps of at least ``step`` s (the emulator ticks on every frame;
+    one simulator call per frame would cost more CPU than a loaded 2-core test machine has)."""
+
+    def __init__(self, plant, step=0.002):
+        self.plant, self.n, self.step, self._due = plant, plant.n, step, 0.0
+
+    def set_references(self, index, theta1, theta2):
+        self.plant.set_references(index, theta1, theta2)
+
+    def set_enabled(self, index, on):
+        self.plant.set_enabled(index, on)
+
+    def advance(self, dt):
+        self._due += dt
+        if self._due >= self.step:
+            self.plant.advance(self._due)
+            self._due = 0.0
+
+    def read(self, index):
+        return self.plant.read(index)
+
+
+def _cmd(executable, module):
+    from soft_ilc_ros.cli_ros import node_command
+    return node_command(executable, module)
+
+
+def wait_for(pred, timeout, period=0.05):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if pred():
+            return True
+        time.sleep(period)
+    return bool(pred())
+
+
+@pytest.fixture
+def pty_emulator(tmp_path):
+    servers = []
+
+    def start(ids, plant):
+        emu = QbmoveEmulator(ids=ids, plant=plant)
+        link = str(tmp_path / 'ttyQB0')
+        servers.append(emu.serve_pty(link))
+        return emu, link
+    yield start
+    for s in servers:
+        s.stop()
+
+
+@pytest.fixture
+def procs(ros_domain, tmp_path):
+    running = []
+
+    def start(name, cmd):
+        log = open(tmp_path / f'{name}.log', 'w')
+        p = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
+        running.append((p, log))
+        return p
+    yield start
+    from soft_ilc_ros.cli_ros import stop_process
+    for p, log in running:
+        stop_process(p)
+        log.close()
+
+
+def driver_cmd(link, ids, rate=200.0, timeout=0.02, extra=()):
+    return _cmd('qbmove_driver', DRIVER) + [
+        '--ros-args', '-p', f'serial_port:={link}', '-p', f'device_ids:={list(ids)}', '-p', 'autostart:=true',
+        '-p', f'rate:={rate}', '-p', f'timeout:={timeout}', *extra]
+
+
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
+def test_motors_off_after_signal(pty_emulator, procs, tmp_path, sig):
+    emu, link = pty_emulator((1, 2), FirstOrderPlant(2))
+    p = procs('driver', driver_cmd(link, (1, 2)))
+    assert wait_for(lambda: emu.device(1).active and emu.device(2).active, 30.0), \
+        (tmp_path / 'driver.log').read_text()
+    n0 = emu.device(1).commands.get(132, 0)                       # GET_MEASUREMENTS: the loop runs
+    assert wait_for(lambda: emu.device(1).commands.get(132, 0) > n0 + 20, 10.0)
+    p.send_signal(sig)
+    rc = p.wait(20)
+    log = (tmp_path / 'driver.log').read_text()
+    assert rc == 0, log
+    assert not emu.device(1).active and not emu.device(2).active, log
+    assert 'motors off, port closed' in log
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('n', [1, 3], ids=['1dof', '3dof'])
+def test_full_stack_learns_shortened_exp2(pty_emulator, procs, tmp_path, n):
+    """controller + qbmove_driver + emulator (n devices on one pty, simulated Exp 2 arm), 5 trials."""
+    from soft_ilc_ros.cli_ros import TriggerClient, service_name
+    from soft_ilc_ros.sim.robot import SimulatedRobot, robot_preset
+
+    ids = tuple(range(1, n + 1))
+    q0 = [(-1) ** i * math.pi / 12 for i in ids]                     # qhat(0) of (29)
+    emu, link = pty_emulator(ids, CoarsePlant(SimRobotPlant(SimulatedRobot(robot_preset(f'exp2_{n}dof')), q0=q0)))
+    doc = yaml.safe_load((ROOT / 'config' / f'paper_exp2_{n}dof.yaml').read_text())
+    section = next(v for key, v in doc.items() if key.split('/')[-1] == 'controller')   # 'controller' or '/**/controller'
+    ctrl = section['ros__parameters']
+    ctrl['trajectory']['duration'] = 4.0                            # a few seconds of (29)
+    if n == 3:
+        # Measured: with the paper's R = 3 the controller node's on-line feedback goes unstable over ROS
+        # (E 0.15, 0.17, 0.32 with sim_driver too, while the offline runner converges), a controller-side
+        # delay sensitivity reported to [ros B]; R = 10 (delta = 0.18/0.55/0.17) learns steadily.
+        ctrl['R'] = 10.0
+    ctrl.update(homing_time=0.5, settle_time=0.3, auto_update=True, state_timeout=0.5,
+                storage_dir=str(tmp_path / 'storage'), record=False)
+    params = tmp_path / 'params.yaml'
+    params.write_text(yaml.safe_dump({'controller': section}))
+
+    procs('driver', driver_cmd(link, ids, timeout=0.05, extra=['-p', 'command_timeout:=0.5']))
+    assert wait_for(lambda: all(emu.device(i).active for i in ids), 30.0), \
+        (tmp_path / 'driver.log').read_text()
+    procs('controller', _cmd('controller', CONTROLLER) + ['--ros-args', '--params-file', str(params)])
+    from diagnostic_msgs.msg import DiagnosticArray
+    loop_diag = []                                               # the driver's loop status, ~1 Hz
+
+    def on_diag(msg):
+        for st in msg.status:
+            if st.name == 'qbmove_driver: loop':
+                loop_diag.append({kv.key: kv.value for kv in st.values})
+    with TriggerClient('e2e_hw') as client:
+        client.node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 10)
+        client.wait(service_name('', 'controller', 'run_trial'), 60.0)
+        time.sleep(1.0)
+        E = []
+        for k in range(1, 6):
+            ok, msg = client.call(service_name('', 'controller', 'run_trial'), timeout=120.0, wait=30.0)
+            reply = json.loads(msg)
+            rates = [float(d['achieved_rate']) for d in loop_diag[1:]]
+            timing = (f'driver loop: achieved rate min {min(rates, default=0):.1f} Hz, overruns '
+                      f'{loop_diag[-1]["overruns"] if loop_diag else "?"}, worst cycle '
+                      f'{loop_diag[-1]["max_cycle_time"] if loop_diag else "?"} s')
+            assert ok, (reply, timing, (tmp_path / 'controller.log').read_text()[-3000:],
+                        (tmp_path / 'driver.log').read_text()[-3000:])
+            assert reply['k'] == k
+            E.append(reply['E'])
+    print(f'full stack (emulated hardware, {n} dof) E(k) =', [f'{e:.5f}' for e in E], timing)
+    assert E[-1] < E[0], E
+    assert sum(b < a for a, b in zip(E, E[1:])) >= 3, E             # decreasing (allowing one plateau)
+    assert all(emu.device(i).active for i in ids)

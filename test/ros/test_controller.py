@@ -1,0 +1,305 @@
+"""The ILC controller node in-process over real DDS (loopback), against a tiny fake driver.
+
+The fake driver is a first-order servo: q follows the commanded r with a 30 ms lag, published as
+stamped joint states at 200 Hz.  It can pause publishing to provoke a gap / stale states.
+"""
+import json
+import threading
+import time
+
+import numpy as np
+import pytest
+
+import rclpy  # noqa: E402  (a missing rclpy must fail, not skip)
+from rclpy.executors import MultiThreadedExecutor  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from std_msgs.msg import String  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
+
+from soft_ilc_ros.errors import ConfigError  # noqa: E402
+from soft_ilc_ros.nodes.controller_node import ControllerNode, StampedBuffer, minimum_jerk_blend  # noqa: E402
+from soft_ilc_ros.recording.bag import list_bags, read_bag  # noqa: E402
+
+pytestmark = pytest.mark.ros
+
+
+# ---------------------------------------------------------------------------- pure helpers
+def test_stamped_buffer_interpolates_onto_the_grid_and_measures_gaps():
+    buf = StampedBuffer(2, capacity=4)
+    buf.start(4)
+    t = np.arange(0.0, 1.0001, 0.01) + 100.0        # grows past the capacity
+    for ti in t:
+        buf.append(ti, np.array([np.sin(ti), 2 * ti]))
+    grid = 100.0 + np.linspace(0.005, 0.995, 50)
+    q, gap = buf.resample(grid)
+    assert gap == pytest.approx(0.01, abs=1e-9)
+    assert np.allclose(q[:, 1], 2 * grid, atol=1e-9)
+    assert np.allclose(q[:, 0], np.sin(grid), atol=1e-4)
+    # a hole of 0.2 s is found; so is a grid end that the samples do not cover
+    buf.start(4)
+    keep = np.r_[0:30, 51:len(t)]          # samples 30..50 missing: t[29] -> t[51] is 0.22 s
+    for ti in t[keep]:
+        buf.append(ti, np.zeros(2))
+    assert buf.resample(grid)[1] == pytest.approx(0.22, abs=1e-9)
+    assert buf.resample(grid + 0.5)[1] >= 0.49
+
+
+def test_minimum_jerk_blend_endpoints_and_symmetry():
+    assert minimum_jerk_blend(0.0) == 0.0 and minimum_jerk_blend(1.0) == 1.0
+    assert minimum_jerk_blend(0.5) == pytest.approx(0.5)
+    assert minimum_jerk_blend(-1.0) == 0.0 and minimum_jerk_blend(2.0) == 1.0
+    h = 1e-4   # zero slope at the ends
+    assert minimum_jerk_blend(h) / h < 1e-6 and (1 - minimum_jerk_blend(1 - h)) / h < 1e-6
+
+
+# ---------------------------------------------------------------------------- fixtures
+class FakeDriver(Node):
+    """q' = (g r - q)/tau at 200 Hz (g < 1 keeps the feedback loop stable); stamped joint states."""
+
+    def __init__(self, context, device='qbmove1', tau=0.05, gain=0.3, rate=200.0):
+        super().__init__('fake_driver', context=context)
+        self.device, self.tau, self.gain, self.dt = device, tau, gain, 1.0 / rate
+        self.q, self.r, self.d = 0.0, 0.0, 0.0
+        self.paused = threading.Event()
+        self.commands = []
+        self.pub = self.create_publisher(JointState, 'joint_states', 10)
+        self.create_subscription(JointState, 'command', self._on_command, 50)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop, daemon=True)
+        self._thread.start()
+
+    def _on_command(self, msg):
+        vals = dict(zip(msg.name, msg.position))
+        self.commands.append(vals)
+        self.r = vals.get(f'{self.device}_shaft_joint', self.r)
+        self.d = vals.get(f'{self.device}_stiffness_virtual_joint', self.d)
+
+    def _loop(self):
+        nxt = time.monotonic()
+        while not self._stop.is_set():
+            nxt += self.dt
+            self.q += (self.gain * self.r - self.q) * min(self.dt / self.tau, 1.0)
+            if not self.paused.is_set():
+                msg = JointState()
+                msg.header.stamp = self.get_clock().now().to_msg()
+                msg.name = [f'{self.device}_shaft_joint', f'{self.device}_motor_1_joint',
+                            f'{self.device}_motor_2_joint']
+                msg.position = [self.q, self.r + self.d, self.r - self.d]
+                msg.velocity = [0.0, 0.0, 0.0]
+                try:
+                    self.pub.publish(msg)
+                except Exception:
+                    return
+            time.sleep(max(0.0, nxt - time.monotonic()))
+
+    def stop(self):
+        self._stop.set()
+        self._thread.join(2.0)
+
+
+def controller_params(tmp_path, **over):
+    values = {'joints': ['qbmove1'], 'trajectory.type': 'paper_exp1', 'homing_time': 0.2,
+              'settle_time': 0.1, 'storage_dir': str(tmp_path / 'storage'), 'state_timeout': 0.5,
+              'auto_update': True, 'R': 1.0, 'control_rate': 50.0, 'abort_error': 2.0}
+    values.update(over)
+    return [Parameter(k, value=v) for k, v in values.items()]
+
+
+@pytest.fixture
+def ros_ctx(ros_domain):
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    yield ctx
+    rclpy.try_shutdown(context=ctx)
+
+
+class Harness:
+    def __init__(self, ctx, tmp_path, driver=True, **over):
+        self.ctx = ctx
+        self.node = ControllerNode(context=ctx, parameter_overrides=controller_params(tmp_path, **over))
+        self.client_node = Node('test_client', context=ctx)
+        self.iterations = []
+        self.client_node.create_subscription(
+            String, '/controller/iteration', lambda m: self.iterations.append(json.loads(m.data)), 10)
+        self.driver = FakeDriver(ctx) if driver else None
+        self.executor = MultiThreadedExecutor(num_threads=6, context=ctx)
+        for n in (self.node, self.client_node) + ((self.driver,) if driver else ()):
+            self.executor.add_node(n)
+        self._spin = threading.Thread(target=self.executor.spin, daemon=True)
+        self._spin.start()
+        self.clients = {}
+
+    def call(self, name, timeout=60.0):
+        cli = self.clients.get(name)
+        if cli is None:
+            cli = self.clients[name] = self.client_node.create_client(Trigger, f'/controller/{name}')
+        assert cli.wait_for_service(timeout_sec=10.0), name
+        fut = cli.call_async(Trigger.Request())
+        deadline = time.monotonic() + timeout
+        while not fut.done() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert fut.done(), f'{name}: no reply'
+        res = fut.result()
+        return res.success, json.loads(res.message)
+
+    def close(self):
+        if self.driver is not None:
+            self.driver.stop()
+        self.executor.shutdown()
+        self._spin.join(5.0)                 # the spin thread is out before the context goes
+        self.node.destroy_node()
+        self.client_node.destroy_node()
+        if self.driver is not None:
+            self.driver.destroy_node()
+
+
+@pytest.fixture
+def harness(ros_ctx, tmp_path):
+    made = []
+
+    def make(**kw):
+        h = Harness(ros_ctx, tmp_path, **kw)
+        made.append(h)
+        return h
+    yield make
+    for h in made:
+        h.close()
+
+
+# ---------------------------------------------------------------------------- tests
+def test_bad_parameter_is_a_clear_config_error(ros_ctx, tmp_path):
+    with pytest.raises(ConfigError, match=r'R.*0'):
+        ControllerNode(context=ros_ctx, parameter_overrides=controller_params(tmp_path, R=-1.0))
+
+
+def test_wrong_time_calls_fail_with_a_reason(harness):
+    h = harness(driver=False, state_timeout=0.2)
+    ok, msg = h.call('update')
+    assert not ok and 'no finished trial' in msg['error']
+    ok, msg = h.call('abort')
+    assert not ok and 'nothing to abort' in msg['error']
+    ok, msg = h.call('run_trial')
+    assert not ok and 'no joint states' in msg['error'] and 'state_timeout' in msg['error']
+    assert h.node.learner.iteration == 1
+
+
+def test_trial_update_recording_and_busy(harness, tmp_path):
+    h = harness()
+    box = {}
+    t = threading.Thread(target=lambda: box.update(r=h.call('run_trial')))
+    t.start()
+    time.sleep(0.6)                       # homing 0.2 s + settle 0.1 s, then the 2 s trial
+    busy_ok, busy_msg = h.call('reset')
+    upd_ok, _ = h.call('update')
+    t.join(30)
+    ok, reply = box['r']
+    assert not busy_ok and 'busy' in busy_msg['error']
+    assert not upd_ok
+    assert ok, reply
+    assert reply['k'] == 1 and reply['update']['next_iteration'] == 2
+    assert reply['E'] > 0 and reply['max_abs_e'] >= reply['E']
+    # the recording: one complete bag with the expected topics
+    bag_dir = h.node.bag_dir
+    listing = list_bags(bag_dir)
+    assert [p.name for p in listing.complete] == [reply['bag'].split('/')[-1]] and not listing.partial
+    bag = read_bag(reply['bag'])
+    N = len(h.node.reference.t)
+    counts = {topic: len(msgs) for topic, msgs in bag.items()}
+    for topic in ('/command', '/controller/reference', '/controller/feedforward', '/controller/feedback'):
+        assert counts[topic] == N, counts
+    assert counts['/controller/iteration'] == 1
+    assert counts['/joint_states'] >= 0.8 * N
+    summary = json.loads(bag['/controller/iteration'][0][1].data)
+    assert summary['E'] == pytest.approx(reply['E'])
+    # commands go to this controller's joints only
+    names = set(bag['/command'][0][1].name)
+    assert names == {'qbmove1_shaft_joint', 'qbmove1_stiffness_virtual_joint'}
+    # the iteration topic got the same summary
+    deadline = time.monotonic() + 5
+    while not h.iterations and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert h.iterations and h.iterations[0]['k'] == 1
+    # reset: back to k = 1, recordings kept
+    ok, msg = h.call('reset')
+    assert ok and msg['next_iteration'] == 1
+    assert len(list_bags(bag_dir).complete) == 1
+
+
+def test_gap_in_joint_states_aborts_and_is_not_learned(harness):
+    h = harness(state_timeout=0.5)
+    box = {}
+    t = threading.Thread(target=lambda: box.update(r=h.call('run_trial')))
+    t.start()
+    time.sleep(1.0)
+    h.driver.paused.set()                 # 1 s without states: stale -> abort
+    time.sleep(1.0)
+    h.driver.paused.clear()
+    t.join(30)
+    ok, reply = box['r']
+    assert not ok and reply['aborted'] and 'stale' in reply['reason']
+    assert h.node.learner.iteration == 1 and not h.node.learner.has_pending_trial
+    assert reply['bag'].endswith('_aborted')
+    assert read_bag(reply['bag'])['/controller/iteration']
+    # held: the last command is the measured position at the abort
+    last = h.driver.commands[-1]
+    assert 'qbmove1_shaft_joint' in last
+    ok, msg = h.call('update')
+    assert not ok and 'no finished trial' in msg['error']
+
+
+def test_abort_service_stops_a_running_trial(harness):
+    h = harness()
+    box = {}
+    t = threading.Thread(target=lambda: box.update(r=h.call('run_trial')))
+    t.start()
+    time.sleep(0.8)
+    ok, msg = h.call('abort')
+    t.join(30)
+    assert ok
+    ok, reply = box['r']
+    assert not ok and reply['aborted'] and 'abort' in reply['reason']
+    assert h.node.learner.iteration == 1
+
+
+# ---------------------------------------------------------------------------- timing helpers
+def test_command_log_replays_what_the_driver_applied():
+    from soft_ilc_ros.nodes.controller_node import CommandLog
+    log = CommandLog(1, capacity=2)
+    log.start(2, np.array([-1.0]))                  # held before the trial
+    cycles = 100.0 + 0.005 * np.arange(10)          # driver stamps, 200 Hz
+    # command j computed from cycle j, published 1 ms after it; command 4 is 7 ms late
+    for j in range(9):
+        late = 0.007 if j == 4 else 0.001
+        log.append(cycles[j] + late, j, np.array([float(j)]))
+    mid = cycles + 0.0025                           # the middle of each grid interval
+    r, source = log.applied(cycles, mid, latency=0.0005)
+    # cycle m applies the last command arrived by then: m - 1, except 4 arrives after cycle 5
+    assert list(source) == [-(1 << 50), 0, 1, 2, 3, 3, 5, 6, 7, 8]
+    assert r[0, 0] == -1.0 and r[5, 0] == 3.0 and r[6, 0] == 5.0
+    # a latency longer than the publish delay pushes every command one cycle later
+    _, source = log.applied(cycles, mid, latency=0.0045)
+    assert list(source[2:5]) == [0, 1, 2]
+
+
+def test_predict_state_extrapolates_through_the_velocity_filter():
+    from soft_ilc_ros.ilc.filters import VelocityFilter
+    from soft_ilc_ros.nodes.controller_node import predict_state
+    dt, v = 0.005, 0.4
+    vf = VelocityFilter(1, dt, 15.0)
+    vf.reset(np.zeros(1))
+    qs = v * dt * np.arange(1, 200)
+    for q in qs[:-1]:
+        qd = vf.step(np.array([q]))
+    q_prev = qs[-2]
+    ahead = VelocityFilter(1, dt, 15.0)              # the truth: the filter fed the real future
+    ahead.reset(np.zeros(1))
+    for q in qs:
+        truth = ahead.step(np.array([q]))
+    q_now = np.array([qs[-2]])
+    q_pred, qd_pred = predict_state(vf, q_now, np.array([qs[-3]]), qd, 1)
+    assert q_pred[0] == pytest.approx(qs[-1]) and qd_pred[0] == pytest.approx(truth[0], rel=1e-9)
+    q0, qd0 = predict_state(vf, q_now, np.array([q_prev]), qd, 0)
+    assert q0[0] == q_now[0] and qd0[0] == qd[0]
+    assert vf.step(np.array([qs[-1]]))[0] == pytest.approx(truth[0])   # the filter itself untouched

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import rclpy  # noqa: E402  (a missing rclpy must fail, not skip)
-from rclpy.executors import MultiThreadedExecutor  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
@@ -124,7 +124,7 @@ class Harness:
         self.client_node.create_subscription(
             String, '/controller/iteration', lambda m: self.iterations.append(json.loads(m.data)), 10)
         self.driver = FakeDriver(ctx) if driver else None
-        self.executor = MultiThreadedExecutor(num_threads=6, context=ctx)
+        self.executor = SingleThreadedExecutor(context=ctx)   # as the node's main() runs it
         for n in (self.node, self.client_node) + ((self.driver,) if driver else ()):
             self.executor.add_node(n)
         self._spin = threading.Thread(target=self.executor.spin, daemon=True)

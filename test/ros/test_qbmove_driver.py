@@ -16,7 +16,7 @@ import rclpy  # noqa: E402  (a missing rclpy must fail, not skip)
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from lifecycle_msgs.msg import Transition  # noqa: E402
 from lifecycle_msgs.srv import ChangeState, GetState  # noqa: E402
-from rclpy.executors import MultiThreadedExecutor  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
@@ -113,7 +113,7 @@ def emulator(tmp_path):
 def ros(ros_domain):
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
-    executor = MultiThreadedExecutor(num_threads=3, context=ctx)
+    executor = SingleThreadedExecutor(context=ctx)
     thread = threading.Thread(target=executor.spin, daemon=True)
     nodes = []
 

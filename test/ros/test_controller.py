@@ -303,3 +303,25 @@ def test_predict_state_extrapolates_through_the_velocity_filter():
     q0, qd0 = predict_state(vf, q_now, np.array([q_prev]), qd, 0)
     assert q0[0] == q_now[0] and qd0[0] == qd[0]
     assert vf.step(np.array([qs[-1]]))[0] == pytest.approx(truth[0])   # the filter itself untouched
+
+
+def test_learn_repeats_trials_until_max_iterations_or_threshold(harness):
+    """~/learn is Algorithm 1: trial + update until E < error_threshold or max_iterations."""
+    h = harness(max_iterations=2)
+    ok, reply = h.call('learn', timeout=120.0)
+    assert ok, reply
+    assert reply['stopped_by'] == 'max_iterations'
+    assert [it['k'] for it in reply['iterations']] == [1, 2] and reply['next_iteration'] == 3
+    deadline = time.monotonic() + 5
+    while len(h.iterations) < 2 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert [it['k'] for it in h.iterations] == [1, 2]          # progress on ~/iteration as it goes
+
+
+def test_learn_stops_at_the_error_threshold(harness):
+    """A threshold above the error stops after the first trial, with that trial learned from."""
+    h = harness(max_iterations=5, error_threshold=1.0)
+    ok, reply = h.call('learn', timeout=120.0)
+    assert ok, reply
+    assert reply['stopped_by'] == 'error_threshold' and len(reply['iterations']) == 1
+    assert reply['next_iteration'] == 2

@@ -71,7 +71,7 @@ from std_srvs.srv import Trigger
 from soft_ilc_ros import params as P
 from soft_ilc_ros.driver.core import joint_names
 from soft_ilc_ros.errors import SoftIlcError, StateError
-from soft_ilc_ros.nodes.ros_common import run_node
+from soft_ilc_ros.nodes.ros_common import descriptor_from_param_spec, run_node
 from soft_ilc_ros.recording.bag import BagRecorder, bag_name
 
 #: A trial whose stamped joint states have a gap longer than this many control periods is aborted.
@@ -335,7 +335,6 @@ class ControllerNode(Node):
     # ---------------------------------------------------------------- set-up
     def _declare_parameters(self) -> dict:
         """Declare every controller parameter with its descriptor; return the flat values given."""
-        from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
         from rclpy.parameter import Parameter
 
         types = {'bool': Parameter.Type.BOOL, 'integer': Parameter.Type.INTEGER,
@@ -344,22 +343,13 @@ class ControllerNode(Node):
                  'double_array': Parameter.Type.DOUBLE_ARRAY, 'string_array': Parameter.Type.STRING_ARRAY}
         flat = {}
         for spec in P.CONTROLLER_SCHEMA:
-            f = P.descriptor_fields(spec)
-            desc = ParameterDescriptor(name=spec.name, type=f['type'], description=f['description'],
-                                       additional_constraints=f['additional_constraints'],
-                                       read_only=f['read_only'])
-            if 'floating_point_range' in f:
-                lo, hi, step = f['floating_point_range']
-                desc.floating_point_range = [FloatingPointRange(from_value=lo, to_value=hi, step=step)]
-            if 'integer_range' in f:
-                lo, hi, step = f['integer_range']
-                desc.integer_range = [IntegerRange(from_value=lo, to_value=hi, step=step)]
+            desc = descriptor_from_param_spec(spec)
             default = spec.default if spec.default is not None else types[spec.type]
             try:
                 p = self.declare_parameter(spec.name, default, desc)
             except Exception as exc:   # wrong type / out of descriptor range in the params file
                 raise P.ConfigError(f'{self.get_name()}.{spec.name}: {exc} '
-                                    f'(expected {spec.type} {f["additional_constraints"]})') from exc
+                                    f'(expected {spec.type} {desc.additional_constraints})') from exc
             if p.type_ != Parameter.Type.NOT_SET:
                 v = p.value
                 flat[spec.name] = list(v) if isinstance(v, (list, tuple, array.array)) else v

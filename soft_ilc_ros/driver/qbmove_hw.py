@@ -71,6 +71,7 @@ BAUD_RATES = (2_000_000, 460_800)
 TRANSPORTS = ('serial', 'can')
 WATCHDOG_MAX_S = 5.0           # firmware: 250 units of 2 cs
 CONFIGURE_TIMEOUT = 0.5        # s per attempt while configuring (GET_PARAM_LIST / GET_INFO are long replies)
+ACTIVATE_TIMEOUT = 0.2         # s per attempt while switching the motors on (qbrobotics' API default)
 
 #: ROS parameters of the qbmove_driver node (consumed by ros_common.declare_from_schema).
 PARAM_SPECS = (
@@ -370,6 +371,8 @@ class QbmoveHardware:
         if self._thread is not None:
             raise StateError('activate: the loop is already running')
         done = []
+        # activation is not time critical: give its replies the official API's patience, not the loop's
+        self.bus.timeout = max(self.settings.timeout, ACTIVATE_TIMEOUT)
         try:
             for dev in self.devices:
                 self._switch_on(dev)
@@ -378,6 +381,8 @@ class QbmoveHardware:
             for dev in done:
                 self._switch_off(dev)
             raise
+        finally:
+            self.bus.timeout = self.settings.timeout
         self.active = True
         self.fatal = None
         self._publish = publish

@@ -104,12 +104,19 @@ def _overrides(args) -> list[tuple]:
     if getattr(args, 'R', None) is not None:
         if not (args.R > 0.0 and math.isfinite(args.R)):
             raise ConfigError(f'--R: must be a finite number > 0, got {args.R!r}')
-        out += [('controller', 'R', float(args.R)), ('controller', 'delta', 0.0)]
+        out += [('controller', 'R', float(args.R)), ('controller', 'R_joints', []), ('controller', 'delta', 0.0)]
     if getattr(args, 'delta', None) is not None:
         if not (args.delta > 0.0 and math.isfinite(args.delta)):
             raise ConfigError(f'--delta: must be a finite stiffness budget > 0 (N m/rad), got {args.delta!r}')
         out.append(('controller', 'delta', float(args.delta)))
     return out
+
+
+def _r_text(R) -> str:
+    """``3`` or ``[3, 10, 10]`` (per-joint R_joints)."""
+    if isinstance(R, (list, tuple)):
+        return '[' + ', '.join(format(float(r), 'g') for r in R) + ']'
+    return format(float(R), 'g')
 
 
 def _positive_int(text: str) -> int:
@@ -189,7 +196,7 @@ def cmd_gains(args) -> int:
         print(json.dumps({'config': exp.path, 'fingerprint': exp.fingerprint, 'joints': rows}, indent=2))
         return 0
     c = exp.controller
-    mode = f'R = {c.R:g}' if c.R is not None else f'delta budget = {c.delta:g} N m/rad (R chosen)'
+    mode = f'R = {_r_text(c.R)}' if c.R is not None else f'delta budget = {c.delta:g} N m/rad (R chosen)'
     print(f'gains for {exp.path}: {mode}, Q = {c.Q.tolist()}, epsilon = {c.epsilon:g}')
     head = (f'{"joint":<12} {"R":>9} {"max|K_on|":>10} {"max|K_pon|":>10} {"delta":>9}   '
             f'{"(16) max":>9} {"margin":>7} {"":<8}  {"(21) max":>9} {"margin":>7} {"":<8}')
@@ -280,7 +287,7 @@ def cmd_simulate(args) -> int:
     bar = ProgressBar(iterations, enabled=None if not args.no_progress else False)
     header = f'{"k":>4} {"E(k) [rad]":>12} {"RMS fb [rad]":>13} {"max|e| [rad]":>13}'
     print(f'simulate {exp.path}: {iterations} iterations, joints {", ".join(ctrl.joints)}, '
-          f'{"R = " + format(ctrl.R, "g") if ctrl.R is not None else "delta = " + format(ctrl.delta, "g")}')
+          f'{"R = " + _r_text(ctrl.R) if ctrl.R is not None else "delta = " + format(ctrl.delta, "g")}')
     print(header)
     print('-' * len(header))
     sys.stdout.flush()
@@ -361,7 +368,7 @@ def _has_obstacle(sim) -> bool:
 def _add_config_options(p: argparse.ArgumentParser) -> None:
     p.add_argument('config', help='ROS 2 parameters YAML with "controller" and "sim_driver" sections')
     p.add_argument('--R', type=_float, default=None, metavar='R',
-                   help='LQ input weight R > 0 (overrides controller.R and clears controller.delta)')
+                   help='LQ input weight R > 0 (overrides controller.R, clears controller.R_joints and controller.delta)')
     p.add_argument('--delta', type=_float, default=None, metavar='D',
                    help='stiffness budget delta > 0 in N m/rad: R is chosen so that max sigma|K_pon| <= D')
     p.add_argument('--set', action='append', metavar='NODE.NAME=VALUE',

@@ -189,6 +189,10 @@ CONTROLLER_SCHEMA: tuple[ParamSpec, ...] = (
        length=(2, 4), read_only=True),
     _p('R', 'double', 1.0, 'LQ input weight (17) (used when delta = 0)', min=0.0, max=1.0e6, min_open=True,
        read_only=True),
+    _p('R_joints', 'double_array', None,
+       'Per-joint LQ input weights R_i (17), one per entry of joints; unset or [] = R for every joint '
+       '(a larger R_i softens that joint\'s on-line feedback, e.g. light distal joints vs the loop delay)',
+       min=0.0, max=1.0e6, min_open=True, per_joint=True, optional=True, read_only=True),
     _p('delta', 'double', 0.0,
        'Stiffness budget (9) in N m/rad: > 0 chooses R automatically so that max sigma|K_pon| <= delta; 0 = use R',
        min=0.0, max=1.0e3, read_only=True),
@@ -857,13 +861,14 @@ class ControllerConfig:
     """Everything the ILC controller needs, validated (built from the ``controller`` section).
 
     ``R`` is ``None`` when a stiffness budget ``delta`` is given (R is then chosen by
-    :func:`soft_ilc_ros.ilc.gains.synthesize`), ``delta`` is ``None`` when ``R`` is used.
+    :func:`soft_ilc_ros.ilc.gains.synthesize`), ``delta`` is ``None`` when ``R`` is used; ``R`` is a
+    list (one ``R_i`` per joint) when ``R_joints`` is set.
     """
 
     joints: list
     models: list
     Q: np.ndarray
-    R: float | None
+    R: float | list | None
     delta: float | None
     trajectory: Any
     stiffness: Any
@@ -955,6 +960,12 @@ class ControllerConfig:
         Q = _q_matrix(v['Q'])
         delta = v['delta'] if v['delta'] > 0.0 else None
         R = None if delta is not None else v['R']
+        if 'R_joints' in v:
+            if delta is not None:
+                raise ConfigError(f"{node}.R_joints: per-joint weights and a stiffness budget delta = {delta:g} "
+                                  'exclude each other (delta chooses one common R); set delta: 0.0 or remove '
+                                  'R_joints')
+            R = [float(x) for x in v['R_joints']]
 
         trajectory = _build_trajectory(v, J, base)
         stiffness = _build_stiffness(v, J, base)
@@ -1079,6 +1090,9 @@ def load_experiment(path: str | os.PathLike, overrides: Iterable[str | tuple] = 
         sections[name] = flat
     for ov in overrides:
         node, name, value = parse_override(ov) if isinstance(ov, str) else ov
+        if isinstance(value, (list, tuple)) and not len(value):
+            sections[node].pop(name, None)      # NAME=[]: unset (back to the default; --R clears R_joints)
+            continue
         sections[node][name] = _check_ros_value(f'{node}.{name}', value)
     # the controller and the robot must agree on the joints
     base = Path(path).resolve().parent

@@ -85,6 +85,9 @@ PARAM_SPECS = (
     dict(name='device_names', default=[], description="joint-name prefixes per device ('' entries or [] -> qbmove<ID>)",
          type='str'),
     dict(name='rate', default=200.0, description='loop rate in Hz (read all, then write all)', min=1.0, max=1000.0),
+    dict(name='currents_every', default=1,
+         description='read the motor currents (GET_CURRENTS, one more round trip per device) every N-th cycle; '
+                     'in between the last currents are published (1 = every cycle)', min=1, max=1000),
     dict(name='max_repeats', default=2, description='extra attempts per request before it counts as failed',
          min=0, max=10),
     dict(name='timeout', default=0.01, description='seconds to wait for one reply attempt', min=0.001, max=1.0),
@@ -143,6 +146,7 @@ class QbmoveDriverSettings:
     command_timeout: float = 0.5
     use_ack: bool = False
     firmware_watchdog: float = 0.0
+    currents_every: int = 1
     autostart: bool = False
     lost_after: int = 3
     recovery_interval: float = 0.2
@@ -181,6 +185,7 @@ class QbmoveDriverSettings:
         set_(self, 'command_timeout', _float('command_timeout', self.command_timeout, 0.0, 3600.0))
         set_(self, 'firmware_watchdog', _float('firmware_watchdog', self.firmware_watchdog, 0.0, WATCHDOG_MAX_S))
         set_(self, 'lost_after', _int('lost_after', self.lost_after, 1, 1000))
+        set_(self, 'currents_every', _int('currents_every', self.currents_every, 1, 1000))
         set_(self, 'recovery_interval', _float('recovery_interval', self.recovery_interval, 0.0, 60.0, True))
         set_(self, 'recovery_interval_max', _float('recovery_interval_max', self.recovery_interval_max,
                                                    self.recovery_interval, 600.0))
@@ -551,13 +556,14 @@ class QbmoveHardware:
             self._probe_port(now)
             return
         states = [None] * len(self.devices)
+        read_currents = self.cycles % self.settings.currents_every == 0
         try:
             for i, (dev, h) in enumerate(zip(self.devices, self.health)):
                 if h.state == LOST:
                     self._probe_device(i, now)
                     continue
                 try:
-                    states[i] = dev.read_state()
+                    states[i] = dev.read_state(read_currents=read_currents)
                 except PORT_ERRORS:
                     raise
                 except QbmoveError as exc:

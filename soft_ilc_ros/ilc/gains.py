@@ -42,7 +42,7 @@ from soft_ilc_ros.ilc.trajectory import Reference
 from soft_ilc_ros.model.spring import ElasticTransmission
 
 __all__ = ['JointModel', 'JointGains', 'initial_guess', 'linearize', 'riccati', 'synthesize_joint', 'synthesize',
-           'validate_Q', 'validate_R', 'validate_epsilon', 'R_for_delta', 'DEFAULT_EPSILON']
+           'validate_Q', 'validate_R', 'validate_R_joints', 'validate_epsilon', 'R_for_delta', 'DEFAULT_EPSILON']
 
 DEFAULT_EPSILON = 0.9
 _RTOL = 1e-7
@@ -180,6 +180,20 @@ def _finite(name, value, rng, ok):
 def validate_R(R, name: str = 'R') -> float:
     """``R`` > 0 and finite."""
     return _finite(name, R, '> 0', lambda x: x > 0)
+
+
+def validate_R_joints(R, n_joints: int, name: str = 'R'):
+    """``R`` as one float for every joint, or a list of ``n_joints`` per-joint weights ``R_i`` > 0.
+
+    Returns a float when one weight is given, else a list of floats (one per joint).
+    """
+    if np.ndim(R) == 0:
+        return validate_R(R, name)
+    values = list(np.asarray(R, dtype=float).reshape(-1)) if np.ndim(R) == 1 else None
+    if values is None or len(values) != n_joints:
+        raise ConfigError(f'{name}: expected one R > 0 for every joint or a list of {n_joints} (one per joint), '
+                          f'got {R!r}')
+    return [validate_R(r, f'{name}[{i}]') for i, r in enumerate(values)]
 
 
 def validate_epsilon(epsilon, name: str = 'epsilon') -> float:
@@ -431,12 +445,14 @@ def _prepare(models, reference: Reference, d, joint_names):
 def _solve_all(reference, models, d, lin, Q, R, epsilon) -> list[JointGains]:
     A = np.stack([x[2] for x in lin])
     B = np.stack([x[3] for x in lin])
+    R = np.broadcast_to(np.asarray(R, dtype=float), (len(lin),))   # one R_i per joint's problem (17)
     S = riccati(reference.t, A, B, Q, R)
     out = []
     for j, (r0, sigma, Aj, Bj) in enumerate(lin):
-        K_on, K_off, c16, c21, delta = _gains_from_S(sigma, Aj, Bj, S[j], Q, R, epsilon, models[j].inertia)
+        K_on, K_off, c16, c21, delta = _gains_from_S(sigma, Aj, Bj, S[j], Q, float(R[j]), epsilon,
+                                                     models[j].inertia)
         out.append(JointGains(t=reference.t, r0=r0, sigma=sigma, A=Aj, B=Bj, S=S[j], K_on=K_on, K_off=K_off,
-                              R=float(R), Q=Q.copy(), epsilon=epsilon, delta=delta, cond16=c16, cond21=c21,
+                              R=float(R[j]), Q=Q.copy(), epsilon=epsilon, delta=delta, cond16=c16, cond21=c21,
                               d=np.array(d[:, j])))
     return out
 
@@ -486,7 +502,7 @@ def R_for_delta(reference: Reference, models: Sequence[JointModel], d, Q, delta:
     return math.exp(x)
 
 
-def synthesize(models: Sequence[JointModel], reference: Reference, d, Q, R: float | None = None,
+def synthesize(models: Sequence[JointModel], reference: Reference, d, Q, R: float | Sequence[float] | None = None,
                delta: float | None = None, epsilon: float = DEFAULT_EPSILON,
                joint_names: Sequence[str] | None = None) -> list[JointGains]:
     """Gains of all joints (Algorithm 1, lines 5-7).
@@ -501,8 +517,10 @@ def synthesize(models: Sequence[JointModel], reference: Reference, d, Q, R: floa
         Stiffness inputs on the grid.
     Q : [q11, q22] or (2, 2)
         State weight of (17), symmetric positive definite.
-    R : float, optional
-        Input weight of (17).  Exactly one of ``R`` and ``delta``.
+    R : float or sequence of float, optional
+        Input weight of (17): one for every joint, or one ``R_i`` per joint (each joint solves its own
+        problem (17); e.g. a larger ``R_i`` makes a light distal joint's on-line feedback softer and so
+        robust to the loop delay).  Exactly one of ``R`` and ``delta``.
     delta : float, optional
         Stiffness budget (N m / rad): the smallest common ``R`` with ``max_t sigma_i |K_pon,i| <= delta`` for
         every joint is chosen (:func:`R_for_delta`).
@@ -522,7 +540,7 @@ def synthesize(models: Sequence[JointModel], reference: Reference, d, Q, R: floa
     prepared = _prepare(models, reference, d, joint_names)
     if R is None:
         R = R_for_delta(reference, models, d, Q, delta, _prepared=prepared)
-    R = validate_R(R)
+    R = validate_R_joints(R, len(models))
     return _solve_all(reference, models, prepared[0], prepared[1], Q, R, epsilon)
 
 

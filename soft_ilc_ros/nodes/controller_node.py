@@ -71,7 +71,8 @@ from std_srvs.srv import Trigger
 from soft_ilc_ros import params as P
 from soft_ilc_ros.driver.core import joint_names
 from soft_ilc_ros.errors import SoftIlcError, StateError
-from soft_ilc_ros.nodes.ros_common import descriptor_from_param_spec, run_node
+from soft_ilc_ros.nodes.ros_common import (descriptor_from_param_spec, raise_priority, run_node,
+                                          tighten_switch_interval)
 from soft_ilc_ros.recording.bag import BagRecorder, bag_name
 
 #: A trial whose stamped joint states have a gap longer than this many control periods is aborted.
@@ -281,6 +282,7 @@ class ControllerNode(Node):
         self.d = np.asarray(self.cfg.stiffness_samples(), float).reshape(len(self.reference.t), J)
         self.dt = 1.0 / float(self.cfg.control_rate)
         self.gap_limit = min(MAX_GAP_SAMPLES * self.dt, float(self.cfg.state_timeout))
+        tighten_switch_interval(self.dt)   # the trial thread wakes on each state the executor thread receives
         self.bag_dir = Path(self.learner.store.task_dir) / 'bags'
         self.recorder = BagRecorder(self.bag_dir) if self.cfg.record else None
 
@@ -876,25 +878,9 @@ class ControllerNode(Node):
         return super().destroy_node()
 
 
-def raise_priority(increment: int = REALTIME_NICE) -> bool:
-    """Lower this process's nice value by ``increment`` (inherited by the threads created later).
-
-    A control loop on a machine shared with batch jobs waits for the CPU for several ms; a
-    better nice value removes most of that jitter.  Needs CAP_SYS_NICE (root); without it, or
-    with ``SOFT_ILC_NO_PRIORITY=1``, nothing changes.  Returns whether the priority was raised.
-    """
-    if increment <= 0 or os.environ.get('SOFT_ILC_NO_PRIORITY'):
-        return False
-    try:
-        os.nice(-int(increment))
-    except OSError:
-        return False
-    return True
-
-
 def main(args=None) -> int:
     """Console script ``controller``: ``controller --ros-args --params-file FILE [-p name:=value]``."""
-    raise_priority()          # before rclpy.init: the executor and DDS threads inherit it
+    raise_priority(REALTIME_NICE)   # before rclpy.init: the executor and DDS threads inherit it
     return run_node(ControllerNode, args=args,
                     executor_factory=SingleThreadedExecutor)
 

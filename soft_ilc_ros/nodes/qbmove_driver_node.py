@@ -40,9 +40,11 @@ from std_srvs.srv import Trigger
 
 from soft_ilc_ros.driver.qbmove_hw import PARAM_SPECS, QbmoveDriverSettings, QbmoveHardware
 from soft_ilc_ros.errors import ConfigError, SoftIlcError
-from soft_ilc_ros.nodes.ros_common import descriptor_for, run_node
+from soft_ilc_ros.nodes.ros_common import descriptor_for, raise_priority, run_node, tighten_switch_interval
 
 NODE_NAME = 'qbmove_driver'
+#: Nice decrement of the driver process (its bus loop is real time; see ros_common.raise_priority).
+DRIVER_NICE = 10
 SUCCESS = TransitionCallbackReturn.SUCCESS
 FAILURE = TransitionCallbackReturn.FAILURE
 ERROR = TransitionCallbackReturn.ERROR
@@ -142,6 +144,8 @@ class QbmoveDriverNode(LifecycleNode):
 
     @_logged
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        # the bus loop thread must get the GIL right after each reply, also while the executor runs
+        tighten_switch_interval(1.0 / self.hw.settings.rate)
         try:
             self.hw.activate(self._publish_sample)
         except SoftIlcError as exc:
@@ -258,6 +262,7 @@ class QbmoveDriverNode(LifecycleNode):
 
 def main(args=None) -> int:
     """Console script ``qbmove_driver``."""
+    raise_priority(DRIVER_NICE)   # a real-time bus loop; before rclpy.init so every thread inherits it
     return run_node(QbmoveDriverNode, args=args)
 
 

@@ -5,7 +5,9 @@ Only message conversion and rclpy plumbing live here; every decision is made in 
 from __future__ import annotations
 
 import math
+import os
 import signal
+import sys
 from dataclasses import dataclass
 from typing import Any, Callable, Iterable, Sequence
 
@@ -228,6 +230,36 @@ def plain_value(value):
     if type(value).__name__ == 'array':
         return list(value)
     return value
+
+
+# --- real-time helpers ------------------------------------------------------------------------
+
+def raise_priority(increment: int = 10) -> bool:
+    """Lower this process's nice value by ``increment`` (inherited by the threads created later).
+
+    A control loop on a machine shared with batch jobs waits for the CPU for several ms; a
+    better nice value removes most of that jitter.  Needs CAP_SYS_NICE (root); without it, or
+    with ``SOFT_ILC_NO_PRIORITY=1``, nothing changes.  Returns whether the priority was raised.
+    """
+    if increment <= 0 or os.environ.get('SOFT_ILC_NO_PRIORITY'):
+        return False
+    try:
+        os.nice(-int(increment))
+    except OSError:
+        return False
+    return True
+
+
+def tighten_switch_interval(period: float, fraction: float = 0.05) -> float:
+    """Lower the interpreter's GIL switch interval to ``fraction * period`` (never raise it).
+
+    A loop thread that wakes from a blocking read (a bus reply, a joint state) must get the GIL
+    within a small part of its period even while the executor thread runs Python code; CPython's
+    default switch interval is 5 ms, a whole period at 200 Hz.  Returns the interval in effect.
+    """
+    interval = min(sys.getswitchinterval(), max(fraction * float(period), 1e-4))
+    sys.setswitchinterval(interval)
+    return interval
 
 
 # --- main idiom -------------------------------------------------------------------------------

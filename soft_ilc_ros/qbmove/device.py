@@ -62,6 +62,7 @@ class QbmoveDevice:
         self.id = int(device_id)
         self.use_ack = bool(use_ack)
         self.use_curr_and_meas = bool(use_curr_and_meas)
+        self._last_currents = None             # raw (i1, i2) mA of the last GET_CURRENTS
         self._clock = clock
         self._set_resolution(DEFAULT_RESOLUTION if resolution is None else resolution)
         lim = ticks_to_rad(DEFAULT_POSITION_LIMIT_TICKS, self.resolution[0])
@@ -123,18 +124,29 @@ class QbmoveDevice:
     def is_active(self) -> bool:
         return (self.bus.get_activate(self.id) & 0x03) == 0x03
 
-    def read_ticks(self):
-        """((m1, m2, shaft) ticks, (i1, i2) mA)."""
+    def read_ticks(self, read_currents: bool = True):
+        """((m1, m2, shaft) ticks, (i1, i2) mA).
+
+        With ``read_currents=False`` only GET_MEASUREMENTS is sent and the currents are the last
+        ones read (the first call always reads them).
+        """
         if self.use_curr_and_meas:
             cur, meas = self.bus.get_curr_and_meas(self.id)
         else:
             meas = self.bus.get_measurements(self.id)
-            cur = self.bus.get_currents(self.id)
+            if read_currents or self._last_currents is None:
+                cur = self.bus.get_currents(self.id)
+            else:
+                cur = self._last_currents
+        self._last_currents = cur
         return meas, cur
 
-    def read_state(self) -> DeviceState:
-        """Measure and convert: DeviceState(q, theta1, theta2, currents) in rad / A; updates :attr:`velocities`."""
-        meas, cur = self.read_ticks()
+    def read_state(self, read_currents: bool = True) -> DeviceState:
+        """Measure and convert: DeviceState(q, theta1, theta2, currents) in rad / A; updates :attr:`velocities`.
+
+        ``read_currents=False`` skips GET_CURRENTS (one bus round trip) and reuses the last currents.
+        """
+        meas, cur = self.read_ticks(read_currents)
         t = self._clock()
         th1 = ticks_to_rad(meas[0], self.resolution[0])
         th2 = ticks_to_rad(meas[1], self.resolution[1])

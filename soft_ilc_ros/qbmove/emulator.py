@@ -2,7 +2,9 @@
 
 Several device IDs share one link (one RS-485 chain).  Each device is backed by a :class:`Plant`
 (one joint per device): :class:`SimRobotPlant` wraps the project's ``SimulatedRobot`` (one chain,
-device ``ids[i]`` <-> joint ``i``); :class:`FirstOrderPlant` is a trivial per-device test double.
+device ``ids[i]`` <-> joint ``i``); :class:`FirstOrderPlant` is a trivial per-device test double;
+:class:`SteppedPlant` advances a wrapped plant in coarser steps (less CPU per received frame).
+The console script ``qbmove_emulator`` (:func:`main`) serves one from the command line.
 
 Emulated firmware behaviours (see README section of the qbmove package):
 
@@ -141,8 +143,17 @@ class SimRobotPlant(Plant):
     """The project's ``SimulatedRobot`` (one chain): device index i <-> joint i.
 
     Motor references (theta1, theta2) become ``r = (theta1 + theta2)/2``, ``d = (theta1 - theta2)/2``
-    for ``set_command``.  With the motors off the last command is held (the simulator has no
-    back-drivable motor model).
+    for ``set_command``.  Unpowered motors do not follow references: while a device's motors are off
+    its last command is held (the simulator has no back-drivable motor model) and references received
+    meanwhile are applied when the motors are switched on.  At construction the robot rests at ``q0``
+    with the motors at the static equilibrium (``SimulatedRobot.reset``), and that equilibrium is the
+    held command of every joint.
+
+    Parameters
+    ----------
+    robot : soft_ilc_ros.sim.robot.SimulatedRobot
+    q0 : array_like (n_joints,), optional
+        Initial shaft positions (rad); default 0.
     """
 
     def __init__(self, robot, q0=None):
@@ -152,31 +163,47 @@ class SimRobotPlant(Plant):
         self.n = int(robot.n_joints)
         q0 = np.zeros(self.n) if q0 is None else np.asarray(q0, dtype=float)
         robot.reset(q0)
-        self.r = q0.copy()
-        self.d = np.zeros(self.n)
+        self.enabled = [False] * self.n
+        self._pending: dict[int, tuple[float, float]] = {}
+        self._sync_command()
         self._meas = None
 
+    def _sync_command(self):
+        """Held command := the robot's motor positions (after ``reset`` they equal its references)."""
+        th1, th2 = self._np.asarray(self.robot.theta1, dtype=float), self._np.asarray(self.robot.theta2, dtype=float)
+        self.r = (th1 + th2) / 2.0
+        self.d = (th1 - th2) / 2.0
+
     @classmethod
-    def from_config(cls, n_joints: int, **config_kw):
+    def from_config(cls, n_joints: int, q0=None, **config_kw):
         from soft_ilc_ros.sim.robot import RobotConfig, SimulatedRobot
         try:
             config = RobotConfig(n_joints=n_joints, **config_kw)
         except TypeError:
             config = RobotConfig.default(n_joints) if hasattr(RobotConfig, 'default') else RobotConfig(n_joints)
-        return cls(SimulatedRobot(config))
+        return cls(SimulatedRobot(config), q0=q0)
 
     def set_references(self, index, theta1, theta2):
+        if not self.enabled[index]:
+            self._pending[index] = (float(theta1), float(theta2))
+            return
         self.r[index] = (theta1 + theta2) / 2.0
         # the simulator models d in [0, d_max] only (theta1 >= theta2): clip, keep r
         d_max = float(getattr(self.robot.config, 'd_max', abs(theta1 - theta2) / 2.0))
         self.d[index] = min(max((theta1 - theta2) / 2.0, 0.0), d_max)
         self.robot.set_command(self.r.copy(), self.d.copy())
 
+    def set_enabled(self, index, on):
+        self.enabled[index] = bool(on)
+        if on and index in self._pending:
+            self.set_references(index, *self._pending.pop(index))
+
     def set_positions(self, index, theta1, theta2, q=None):
         """Re-place joint ``index`` at ``q`` (default (theta1 + theta2)/2), motors at equilibrium."""
         q_all = self._np.array(self.robot.measure().q, dtype=float)
         q_all[index] = (theta1 + theta2) / 2.0 if q is None else q
         self.robot.reset(q_all)
+        self._sync_command()
         self._meas = None
 
     def advance(self, dt):
@@ -195,6 +222,57 @@ class SimRobotPlant(Plant):
         else:
             i1 = i2 = float(cur[index]) / 2.0
         return PlantReading(float(m.theta1[index]), float(m.theta2[index]), float(m.q[index]), i1, i2)
+
+
+class SteppedPlant(Plant):
+    """Advances the wrapped plant only in steps of at least ``min_step`` seconds.
+
+    The emulator ticks its plant on every received frame; one simulator call per frame (every few
+    hundred microseconds at a 200 Hz loop over 3 devices) costs more CPU than a loaded machine may
+    have.  Time is accumulated and handed to the wrapped plant in one piece once it reaches
+    ``min_step``, so the total simulated time is conserved; readings lag by less than ``min_step``.
+
+    Parameters
+    ----------
+    plant : Plant
+        The wrapped plant; ``set_references``, ``set_enabled``, ``read`` (and ``set_positions``
+        when the wrapped plant has it) are forwarded unchanged.
+    min_step : float
+        Minimum step in seconds, >= 0 (0: every ``advance`` with ``dt > 0`` is forwarded at once).
+
+    Raises
+    ------
+    ConfigError
+        ``min_step`` negative or not finite.
+    """
+
+    def __init__(self, plant: Plant, min_step: float = 0.002):
+        min_step = float(min_step)
+        if not (math.isfinite(min_step) and min_step >= 0.0):
+            raise ConfigError(f'min_step: must be a finite number of seconds >= 0, got {min_step!r}')
+        self.plant = plant
+        self.n = plant.n
+        self.min_step = min_step
+        self.pending = 0.0                   # s accumulated but not yet handed to the wrapped plant
+        if hasattr(plant, 'set_positions'):
+            self.set_positions = plant.set_positions
+
+    def set_references(self, index, theta1, theta2):
+        self.plant.set_references(index, theta1, theta2)
+
+    def set_enabled(self, index, on):
+        self.plant.set_enabled(index, on)
+
+    def advance(self, dt):
+        if dt <= 0:
+            return
+        self.pending += dt
+        if self.pending >= self.min_step:
+            due, self.pending = self.pending, 0.0
+            self.plant.advance(due)
+
+    def read(self, index):
+        return self.plant.read(index)
 
 
 def default_plant(n: int, kind: str = 'auto') -> Plant:
@@ -688,14 +766,95 @@ class PtyServer(EmulatorServer):
 
 
 # ============================================================================ CLI
+def _cli_plant(args) -> Plant | None:
+    """The plant the CLI options ask for (None: the emulator's default); raises ConfigError."""
+    ids = list(args.ids)
+    if args.q0 is not None and args.robot is None and args.plant != 'sim':
+        raise ConfigError(f'--q0: needs --robot PRESET or --plant sim, got --plant {args.plant}')
+    if args.q0 is not None and len(args.q0) != len(ids):
+        raise ConfigError(f'--q0: expected {len(ids)} values (one per device of --ids {ids}), got {len(args.q0)}')
+    if args.q0 is not None and not all(math.isfinite(q) for q in args.q0):
+        raise ConfigError(f'--q0: must be finite (rad), got {args.q0}')
+    plant = None
+    if args.robot is not None:
+        if args.plant == 'first-order':
+            raise ConfigError(f'--robot {args.robot}: simulates the robot, incompatible with --plant first-order')
+        from soft_ilc_ros.sim.robot import SimulatedRobot, robot_preset
+        config = robot_preset(args.robot)
+        robot = SimulatedRobot(config)
+        if robot.n_joints != len(ids):
+            raise ConfigError(f'--ids: preset {args.robot!r} has {robot.n_joints} joint(s), one device each; '
+                              f'got {len(ids)} ids {ids}')
+        plant = SimRobotPlant(robot, q0=args.q0)
+    elif args.q0 is not None:                                  # --plant sim
+        plant = SimRobotPlant.from_config(len(ids), q0=args.q0)
+    if args.min_step != 0.0:
+        plant = SteppedPlant(plant if plant is not None else default_plant(len(ids), args.plant), args.min_step)
+    return plant
+
+
+def _write_ready_file(path: str, text: str) -> None:
+    """Write ``text`` to ``path`` atomically (temporary file in the same directory + os.replace)."""
+    tmp = f'{path}.tmp{os.getpid()}'
+    try:
+        with open(tmp, 'w') as f:
+            f.write(text)
+        os.replace(tmp, path)
+    except OSError:
+        if os.path.lexists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _remove_ready_file(path: str, text: str | None = None) -> None:
+    """Remove ``path`` (only if it holds ``text``, when given); missing or unreadable files are left alone."""
+    try:
+        if text is not None:
+            with open(path) as f:
+                if f.read() != text:
+                    return
+        os.unlink(path)
+    except OSError:
+        pass
+
+
 def main(argv=None) -> int:
-    """``qbmove_emulator --ids 1 2 3 --link /tmp/qbmove_pty`` (or ``--can CHANNEL``)."""
+    """Console script ``qbmove_emulator``: devices ``--ids`` on a pty (``--link`` symlink) or python-can.
+
+    Usage::
+
+        qbmove_emulator [--ids ID [ID ...]] [--link PATH | --can CHANNEL [--can-interface IF]]
+                        [--plant {auto,sim,first-order}] [--robot PRESET] [--q0 Q [Q ...]] [--min-step S]
+                        [--nice N] [--ready-file PATH] [--drop P] [--corrupt P] [--delay S] [--delay-prob P]
+                        [--seed N] [--watchdog-action {hold,off}]
+
+    ``--robot PRESET`` backs the devices with ``SimRobotPlant(SimulatedRobot(robot_preset(PRESET)), q0)``
+    (one device per joint, ``--q0`` the initial shaft positions in rad); ``--min-step S`` wraps the plant in
+    :class:`SteppedPlant`.  Prints ``qbmove_emulator: devices ... serving on ...`` when up, then writes the
+    serving path to ``--ready-file`` (a stale one is removed at start, ours at exit), and prints
+    ``qbmove_emulator: stopped; active devices: [...]`` (IDs with the motors on) on SIGTERM / SIGINT.
+
+    Returns
+    -------
+    int
+        0 after a signal; 2 on a configuration or startup error (one ``qbmove_emulator: ...`` line on stderr).
+    """
     ap = argparse.ArgumentParser(prog='qbmove_emulator', description='qbmove firmware v6 emulator (pty or python-can)')
     ap.add_argument('--ids', type=int, nargs='+', default=[1], help='device IDs on the bus (default: 1)')
     ap.add_argument('--link', default=None, help='symlink pointing to the pty slave (e.g. /tmp/qbmove_pty)')
     ap.add_argument('--can', metavar='CHANNEL', default=None, help='serve on python-can instead of a pty')
     ap.add_argument('--can-interface', default='virtual', help='python-can interface (default: virtual)')
     ap.add_argument('--plant', choices=('auto', 'sim', 'first-order'), default='auto')
+    ap.add_argument('--robot', metavar='PRESET', default=None,
+                    help='simulated robot preset of soft_ilc_ros.sim.robot (e.g. exp2_3dof), one device per joint')
+    ap.add_argument('--q0', type=float, nargs='+', metavar='Q', default=None,
+                    help='initial shaft positions (rad), one per device (with --robot or --plant sim)')
+    ap.add_argument('--min-step', type=float, default=0.0, metavar='S',
+                    help='advance the plant in steps of at least S seconds (SteppedPlant; default 0 = every tick)')
+    ap.add_argument('--nice', type=int, default=0, metavar='N',
+                    help='lower the nice value by N at start (needs privileges; a notice if refused)')
+    ap.add_argument('--ready-file', default=None, metavar='PATH',
+                    help='once serving, write the serving path (link, pty slave or CAN interface:channel) to PATH')
     ap.add_argument('--drop', type=float, default=0.0, help='probability of dropping a reply')
     ap.add_argument('--corrupt', type=float, default=0.0, help='probability of corrupting each reply byte')
     ap.add_argument('--delay', type=float, default=0.0, help='extra delay (s) of delayed replies')
@@ -703,30 +862,65 @@ def main(argv=None) -> int:
     ap.add_argument('--seed', type=int, default=0)
     ap.add_argument('--watchdog-action', choices=('hold', 'off'), default='hold')
     args = ap.parse_args(argv)
+    if args.nice:
+        try:
+            os.nice(-args.nice)
+        except OSError as exc:                      # PermissionError included: keep running at the current value
+            print(f'qbmove_emulator: --nice {args.nice}: not applied ({exc}); running at nice {os.nice(0)}',
+                  file=sys.stderr, flush=True)
+    if args.ready_file:
+        _remove_ready_file(args.ready_file)               # stale file of an earlier run: not ready yet
     try:
-        emu = QbmoveEmulator(ids=args.ids, plant_kind=args.plant, seed=args.seed,
+        plant = _cli_plant(args)
+        emu = QbmoveEmulator(ids=args.ids, plant=plant, plant_kind=args.plant, seed=args.seed,
                              watchdog_action=args.watchdog_action,
                              faults=Faults(drop_prob=args.drop, corrupt_prob=args.corrupt,
                                            delay=args.delay, delay_prob=args.delay_prob))
+    except (ConfigError, OSError, QbmoveConnectionError) as exc:
+        print(f'qbmove_emulator: {exc}', file=sys.stderr, flush=True)
+        return 2
+    try:
         if args.can:
             server = emu.serve_can(interface=args.can_interface, channel=args.can)
             where = f'CAN {args.can_interface}:{args.can}'
+            ready = f'{args.can_interface}:{args.can}'
         else:
             server = emu.serve_pty(args.link)
             where = server.slave_path + (f' (link {args.link})' if args.link else '')
+            ready = server.port
     except (ConfigError, OSError, QbmoveConnectionError) as exc:
-        print(f'qbmove_emulator: {exc}', file=sys.stderr)
+        print(f'qbmove_emulator: {exc}', file=sys.stderr, flush=True)
         return 2
-    print(f'qbmove_emulator: devices {args.ids} ({type(emu.plant).__name__}) serving on {where}', flush=True)
     stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    previous = {}
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            previous[sig] = signal.signal(sig, lambda *_: stop.set())
     try:
-        while not stop.wait(0.5):
+        plant_name = type(emu.plant).__name__
+        if isinstance(emu.plant, SteppedPlant):
+            plant_name = f'{type(emu.plant.plant).__name__}, min step {emu.plant.min_step:g} s'
+        print(f'qbmove_emulator: devices {args.ids} ({plant_name}) serving on {where}', flush=True)
+        if args.ready_file:
+            try:
+                _write_ready_file(args.ready_file, ready)
+            except OSError as exc:
+                print(f'qbmove_emulator: --ready-file {args.ready_file}: {exc}', file=sys.stderr, flush=True)
+                return 2
+        try:
+            while not stop.wait(0.5):
+                pass
+        except KeyboardInterrupt:
             pass
-    except KeyboardInterrupt:
-        pass
+        with emu.lock:
+            active = sorted(d.id for d in emu.devices.values() if d.active)
+        print(f'qbmove_emulator: stopped; active devices: {active}', flush=True)
     finally:
         server.stop()
+        if args.ready_file:
+            _remove_ready_file(args.ready_file, ready)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     return 0
 
 

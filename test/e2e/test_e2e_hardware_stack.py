@@ -15,36 +15,14 @@ from pathlib import Path
 import pytest
 import yaml
 
-from soft_ilc_ros.qbmove.emulator import FirstOrderPlant, Plant, QbmoveEmulator, SimRobotPlant
+from soft_ilc_ros.qbmove.emulator import FirstOrderPlant, QbmoveEmulator
 
 pytestmark = pytest.mark.e2e
 
 DRIVER = 'soft_ilc_ros.nodes.qbmove_driver_node'
+EMULATOR = 'soft_ilc_ros.qbmove.emulator'
 CONTROLLER = 'soft_ilc_ros.nodes.controller_node'
 ROOT = Path(__file__).resolve().parents[2]
-
-
-class CoarsePlant(Plant):
-    """Advances the wrapped plant in steps of at least ``step`` s (the emulator ticks on every frame;
-    one simulator call per frame would cost more CPU than a loaded 2-core test machine has)."""
-
-    def __init__(self, plant, step=0.002):
-        self.plant, self.n, self.step, self._due = plant, plant.n, step, 0.0
-
-    def set_references(self, index, theta1, theta2):
-        self.plant.set_references(index, theta1, theta2)
-
-    def set_enabled(self, index, on):
-        self.plant.set_enabled(index, on)
-
-    def advance(self, dt):
-        self._due += dt
-        if self._due >= self.step:
-            self.plant.advance(self._due)
-            self._due = 0.0
-
-    def read(self, index):
-        return self.plant.read(index)
 
 
 def _cmd(executable, module):
@@ -79,9 +57,9 @@ def pty_emulator(tmp_path):
 def procs(ros_domain, tmp_path):
     running = []
 
-    def start(name, cmd):
+    def start(name, cmd, preexec_fn=None):
         log = open(tmp_path / f'{name}.log', 'w')
-        p = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
+        p = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, preexec_fn=preexec_fn)
         running.append((p, log))
         return p
     yield start
@@ -113,64 +91,67 @@ def test_motors_off_after_signal(pty_emulator, procs, tmp_path, sig):
     assert 'motors off, port closed' in log
 
 
-# The 3-device case (issue 4, acceptance 3) is not reliable yet, so it is not part of the suite: over the
-# emulated hardware with R = 10 it measured E = 0.0398, 0.0414, 0.0391, 0.0377, 0.0380 (barely decreasing),
-# and with R = 3 or a 100 Hz loop trials abort. Run it by hand with SOFT_ILC_HW_3DOF=1.
 @pytest.mark.slow
-@pytest.mark.parametrize('n', [1] + ([3] if os.environ.get('SOFT_ILC_HW_3DOF') == '1' else []),
-                         ids=lambda n: f'{n}dof')
-def test_full_stack_learns_shortened_exp2(pty_emulator, procs, tmp_path, n):
-    """controller + qbmove_driver + emulator (n devices on one pty, simulated Exp 2 arm), 5 trials."""
-    from soft_ilc_ros.cli_ros import TriggerClient, service_name
-    from soft_ilc_ros.sim.robot import SimulatedRobot, robot_preset
+@pytest.mark.parametrize('n', [1, 3], ids=lambda n: f'{n}dof')
+def test_full_stack_learns_shortened_exp2(procs, tmp_path, n):
+    """controller + qbmove_driver + emulator (n devices on one pty, simulated Exp 2 arm), 5 trials.
+
+    Three processes, as on a real set-up: the firmware emulator (``qbmove_emulator --robot exp2_Ndof``,
+    the device side, which on hardware costs the host no CPU), the driver and the controller, each
+    with a raised priority like ``soft-ilc demo`` gives its processes.  The paper's config is used as
+    shipped (for 3 dof: R_joints = [3, 10, 10], see config/paper_exp2_3dof.yaml), shortened to 4 s.
+    """
+    from soft_ilc_ros.cli_ros import TriggerClient, raise_priority_preexec, service_name
 
     ids = tuple(range(1, n + 1))
     q0 = [(-1) ** i * math.pi / 12 for i in ids]                     # qhat(0) of (29)
-    emu, link = pty_emulator(ids, CoarsePlant(SimRobotPlant(SimulatedRobot(robot_preset(f'exp2_{n}dof')), q0=q0)))
+    link, ready = tmp_path / 'ttyQB0', tmp_path / 'emulator.ready'
+    emulator = procs('emulator', _cmd('qbmove_emulator', EMULATOR) + [
+        '--ids', *map(str, ids), '--robot', f'exp2_{n}dof', '--q0', *map(repr, q0), '--min-step', '0.002',
+        '--link', str(link), '--ready-file', str(ready)], preexec_fn=raise_priority_preexec())
+    assert wait_for(ready.exists, 30.0), (tmp_path / 'emulator.log').read_text()
     doc = yaml.safe_load((ROOT / 'config' / f'paper_exp2_{n}dof.yaml').read_text())
     section = next(v for key, v in doc.items() if key.split('/')[-1] == 'controller')   # 'controller' or '/**/controller'
     ctrl = section['ros__parameters']
     ctrl['trajectory']['duration'] = 4.0                            # a few seconds of (29)
-    if n == 3:
-        # Measured: with the config's R = 3 the on-line feedback of the light distal joints is not robust to
-        # the real loop's delay (read -> publish -> the command acts one bus cycle later, plus the bus
-        # transactions): trial 1 aborts at |e| = 0.55 rad. The offline runner has no such delay. R = 10
-        # (delta = 0.18 / 0.55 / 0.17 N m/rad) learns steadily over the emulated hardware.
-        ctrl['R'] = 10.0
-    rate = 200.0
     ctrl.update(homing_time=0.5, settle_time=0.3, auto_update=True, state_timeout=0.5,
                 storage_dir=str(tmp_path / 'storage'), record=False)
     params = tmp_path / 'params.yaml'
     params.write_text(yaml.safe_dump({'controller': section}))
 
-    procs('driver', driver_cmd(link, ids, rate=rate, timeout=0.05, extra=['-p', 'command_timeout:=0.5']))
-    assert wait_for(lambda: all(emu.device(i).active for i in ids), 30.0), \
-        (tmp_path / 'driver.log').read_text()
+    procs('driver', driver_cmd(str(link), ids, rate=200.0, timeout=0.05, extra=['-p', 'command_timeout:=0.5']),
+          preexec_fn=raise_priority_preexec())
     procs('controller', _cmd('controller', CONTROLLER) + ['--ros-args', '--params-file', str(params)])
     from diagnostic_msgs.msg import DiagnosticArray
-    loop_diag = []                                               # the driver's loop status, ~1 Hz
+    loop_diag, device_level = [], {}                             # the driver's status, ~1 Hz
 
     def on_diag(msg):
         for st in msg.status:
             if st.name == 'qbmove_driver: loop':
                 loop_diag.append({kv.key: kv.value for kv in st.values})
+            else:                                                # bytes of length 1 in rclpy
+                device_level[st.name] = st.level[0] if isinstance(st.level, (bytes, bytearray)) else int(st.level)
     with TriggerClient('e2e_hw') as client:
         client.node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 10)
         client.wait(service_name('', 'controller', 'run_trial'), 60.0)
         time.sleep(1.0)
-        E = []
+        E, timing = [], ''
         for k in range(1, 6):
             ok, msg = client.call(service_name('', 'controller', 'run_trial'), timeout=120.0, wait=30.0)
             reply = json.loads(msg)
             rates = [float(d['achieved_rate']) for d in loop_diag[1:]]
             timing = (f'driver loop: achieved rate min {min(rates, default=0):.1f} Hz, overruns '
                       f'{loop_diag[-1]["overruns"] if loop_diag else "?"}, worst cycle '
-                      f'{loop_diag[-1]["max_cycle_time"] if loop_diag else "?"} s')
+                      f'{loop_diag[-1]["max_cycle_time"] if loop_diag else "?"} s; controller {reply.get("timing")}')
             assert ok, (reply, timing, (tmp_path / 'controller.log').read_text()[-3000:],
                         (tmp_path / 'driver.log').read_text()[-3000:])
             assert reply['k'] == k
             E.append(reply['E'])
+        assert device_level and all(level == 0 for level in device_level.values()), device_level  # all OK
     print(f'full stack (emulated hardware, {n} dof) E(k) =', [f'{e:.5f}' for e in E], timing)
-    assert E[-1] < E[0], E
+    assert E[-1] < 0.85 * E[0], E                                     # it learns (offline 4 s runs: -28 %)
     assert sum(b < a for a, b in zip(E, E[1:])) >= 3, E             # decreasing (allowing one plateau)
-    assert all(emu.device(i).active for i in ids)
+    from soft_ilc_ros.cli_ros import stop_process
+    assert stop_process(emulator) == 0
+    out = (tmp_path / 'emulator.log').read_text()
+    assert f'active devices: {list(ids)}' in out, out               # the driver still had every motor on

@@ -66,6 +66,19 @@ def test_gains_delta_budget_chooses_R(capsys):
     assert all(r['R'] > 3.0 for r in rows)          # a tighter budget than R = 3 gives needs a larger R
 
 
+def test_gains_per_joint_R_joints_and_R_override(capsys):
+    cfg = str(CONFIG / 'paper_exp2_3dof.yaml')
+    assert cli.main(['gains', cfg, '--json', '--set', 'controller.R_joints=[3.0, 10.0, 30.0]']) == 0
+    assert [r['R'] for r in json.loads(capsys.readouterr().out)['joints']] == [3.0, 10.0, 30.0]
+    # --R gives every joint the same weight (clears R_joints)
+    assert cli.main(['gains', cfg, '--json', '--set', 'controller.R_joints=[3.0, 10.0, 30.0]', '--R', '5']) == 0
+    assert [r['R'] for r in json.loads(capsys.readouterr().out)['joints']] == [5.0, 5.0, 5.0]
+    # with a stiffness budget: refused, naming both parameters
+    assert cli.main(['gains', cfg, '--set', 'controller.R_joints=[3.0, 10.0, 30.0]', '--delta', '0.5']) == 2
+    err = capsys.readouterr().err
+    assert 'controller.R_joints' in err and 'delta' in err
+
+
 def test_gains_table_text(capsys):
     assert cli.main(['gains', str(CONFIG / 'paper_exp2_3dof.yaml')]) == 0
     out = capsys.readouterr().out

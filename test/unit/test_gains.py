@@ -232,3 +232,30 @@ def test_bad_model_raises_config_error(args, message):
 def test_model_count_mismatch(model):
     with pytest.raises(ConfigError, match=r'models: need one JointModel per joint \(2\), got 1'):
         synthesize([model], PaperExp2Cosine(2).sample(50.0), 0.0, Q, R=1.0)
+
+
+# ------------------------------------------------------------------------------------------- per-joint R
+def test_per_joint_R_equals_each_joint_solved_alone():
+    """R = [R_1, R_2, R_3]: every joint's gains are exactly those of its own problem (17) with R_i."""
+    models = [JointModel(inertia=i, damping=0.02, load_torque=0.0, spring=QbmoveSpring())
+              for i in (0.027, 0.007, 0.0006)]
+    ref = PaperExp2Cosine(3, duration=4.0).sample(200.0)
+    d = PaperExp2Stiffness(3).evaluate(ref.t)
+    Rs = [3.0, 10.0, 30.0]
+    mixed = synthesize(models, ref, d, Q, R=Rs)
+    for j, R_j in enumerate(Rs):
+        alone = synthesize(models, ref, d, Q, R=R_j)[j]
+        assert mixed[j].R == R_j
+        np.testing.assert_allclose(mixed[j].K_on, alone.K_on, rtol=1e-6, atol=1e-12)
+        np.testing.assert_allclose(mixed[j].K_off, alone.K_off, rtol=1e-6, atol=1e-12)
+        assert mixed[j].delta == pytest.approx(alone.delta, rel=1e-6)
+    # a larger R_i means a softer joint (smaller delta), as (9)/(10) predicts
+    assert mixed[2].delta < synthesize(models, ref, d, Q, R=3.0)[2].delta
+
+
+@pytest.mark.parametrize('R, message', [([3.0, 10.0], 'list of 3'), ([3.0, -1.0, 2.0], r'R\[1\]: must be'),
+                                        ([3.0, float('nan'), 2.0], r'R\[1\]')])
+def test_per_joint_R_validation(model, R, message):
+    ref = PaperExp2Cosine(3, duration=2.0).sample(200.0)
+    with pytest.raises(ConfigError, match=message):
+        synthesize([model] * 3, ref, 0.1, Q, R=R)

@@ -98,7 +98,7 @@ def test_defaults_fill_in_and_per_joint_arrays_broadcast():
     v = P.validate_params('controller', {'joints': ['j1', 'j2', 'j3']})
     assert v['model.inertia'] == [0.005] * 3 and v['model.damping'] == [0.02] * 3
     assert v['Q'] == [1.0, 0.01] and v['epsilon'] == 0.9 and v['alpha'] == 1.0 and v['R'] == 1.0
-    assert set(v) == {s.name for s in P.CONTROLLER_SCHEMA}
+    assert set(v) == {s.name for s in P.CONTROLLER_SCHEMA if not s.optional}   # optional: left unset
 
 
 def test_int_accepted_for_double_but_not_in_strict_mode():
@@ -260,7 +260,9 @@ def test_exp2_and_exp3_configs():
     for n in (1, 2, 3):
         ctrl, sim = P.load_experiment(CONFIG / f'paper_exp2_{n}dof.yaml')
         ref = ctrl.reference()
-        assert ctrl.n_joints == n and ctrl.R == 3.0 and ref.t[-1] == pytest.approx(20.0, abs=0.01)
+        # the paper's R = 3; on 3 dof the two light outer joints get R_i = 10 (see the config's comment)
+        assert ctrl.n_joints == n and ctrl.R == ([3.0, 10.0, 10.0] if n == 3 else 3.0)
+        assert ref.t[-1] == pytest.approx(20.0, abs=0.01)
         assert np.allclose(ref.q[0], [(-1) ** (i + 1) * math.pi / 12 for i in range(n)])       # (29)
         d = ctrl.stiffness_samples(ref)
         assert d.shape == (len(ref.t), n) and np.ptp(d, axis=0).min() > 0.05         # time-varying d

@@ -2,18 +2,21 @@
 import itertools
 import math
 import os
+import signal
 import subprocess
 import sys
 import time
 
 import pytest
 
+from soft_ilc_ros.errors import ConfigError
 from soft_ilc_ros.qbmove import commands as C
 from soft_ilc_ros.qbmove.bus import QbmoveBus
 from soft_ilc_ros.qbmove.can_transport import CanTransport
 from soft_ilc_ros.qbmove.codec import encode_frame
 from soft_ilc_ros.qbmove.device import QbmoveDevice
-from soft_ilc_ros.qbmove.emulator import Faults, FirstOrderPlant, QbmoveEmulator, SimRobotPlant
+from soft_ilc_ros.qbmove.emulator import (Faults, FirstOrderPlant, Plant, PlantReading, QbmoveEmulator,
+                                         SimRobotPlant)
 from soft_ilc_ros.qbmove.errors import DeviceRefusedError, QbmoveTimeoutError
 from soft_ilc_ros.qbmove.transport import SerialTransport, open_transport
 from soft_ilc_ros.qbmove.units import rad_per_tick, ticks_to_rad
@@ -314,3 +317,140 @@ def test_emulator_console_script_serves_a_pty(tmp_path):
         proc.wait(5)
     assert proc.returncode == 0
     assert not link.exists()
+
+
+# ---------------------------------------------------------------- SteppedPlant and the CLI's robot plant
+class RecordingPlant(FirstOrderPlant):
+    """FirstOrderPlant that records every advance() it receives."""
+
+    def __init__(self, n):
+        super().__init__(n)
+        self.steps = []
+
+    def advance(self, dt):
+        self.steps.append(dt)
+        super().advance(dt)
+
+
+def test_stepped_plant_advances_in_steps_of_at_least_min_step_and_conserves_time():
+    from soft_ilc_ros.qbmove.emulator import SteppedPlant
+    inner = RecordingPlant(2)
+    plant = SteppedPlant(inner, min_step=0.002)
+    assert plant.n == 2
+    for _ in range(7):
+        plant.advance(0.0007)
+    assert inner.steps == pytest.approx([0.0021, 0.0021])          # 3 x 0.7 ms each, pending 0.7 ms
+    assert plant.pending == pytest.approx(0.0007)
+    plant.advance(0.0)
+    plant.advance(-1.0)                                              # ignored
+    plant.advance(0.05)                                              # one big tick: handed on at once
+    assert inner.steps[-1] == pytest.approx(0.0507) and plant.pending == 0.0
+    assert sum(inner.steps) + plant.pending == pytest.approx(7 * 0.0007 + 0.05)
+    assert all(s >= 0.002 for s in inner.steps)
+    plant.set_enabled(1, True)                                       # forwarded calls
+    plant.set_references(1, 0.4, 0.2)
+    assert inner.enabled[1] and inner.ref[1] == [0.4, 0.2]
+    plant.set_positions(0, 0.1, 0.3)
+    assert plant.read(0) == inner.read(0) and plant.read(0).q == pytest.approx(0.2)
+
+
+def test_stepped_plant_min_step_zero_forwards_every_tick_and_validates():
+    from soft_ilc_ros.qbmove.emulator import SteppedPlant
+    inner = RecordingPlant(1)
+    plant = SteppedPlant(inner, min_step=0)
+    plant.advance(0.0001)
+    plant.advance(0.0)
+    assert inner.steps == [0.0001]
+    for bad in (-0.001, float('nan')):
+        with pytest.raises(ConfigError, match=r'min_step: must be a finite number of seconds >= 0'):
+            SteppedPlant(inner, min_step=bad)
+
+    class NoPositions(Plant):
+        n = 1
+
+        def set_references(self, index, theta1, theta2):
+            pass
+
+        def advance(self, dt):
+            pass
+
+        def read(self, index):
+            return PlantReading(0.0, 0.0, 0.0, 0.0, 0.0)
+    assert not hasattr(SteppedPlant(NoPositions()), 'set_positions')
+
+
+def test_sim_robot_plant_rests_at_q0_until_the_motors_are_switched_on():
+    """References reaching unpowered motors do not move them (the emulator sets (0, 0) at power-up)."""
+    from soft_ilc_ros.qbmove.emulator import SteppedPlant
+    from soft_ilc_ros.sim.robot import SimulatedRobot, robot_preset
+    clock = ManualClock()
+    q0 = [-0.2618, 0.2618, -0.2618]
+    plant = SimRobotPlant(SimulatedRobot(robot_preset('exp2_3dof')), q0=q0)
+    emu = QbmoveEmulator(ids=(1, 2, 3), plant=SteppedPlant(plant), clock=clock)
+    t = open_transport('fake', emulator=emu)
+    bus = QbmoveBus(t)
+    try:
+        clock.advance(1.0)
+        assert [emu.true_state(i).q for i in (1, 2, 3)] == pytest.approx(q0, abs=2e-4)
+        bus.activate(1)                                  # references := current positions: no jump
+        clock.advance(1.0)
+        assert [QbmoveDevice(bus, i).read_state().q for i in (1, 2, 3)] == pytest.approx(q0, abs=1e-3)
+    finally:
+        t.close()
+
+
+def test_main_rejects_bad_robot_and_q0_options(capsys):
+    from soft_ilc_ros.qbmove.emulator import main
+    cases = [
+        (['--ids', '1', '2', '--robot', 'exp2_3dof'],
+         "qbmove_emulator: --ids: preset 'exp2_3dof' has 3 joint(s), one device each; got 2 ids [1, 2]"),
+        (['--ids', '1', '--robot', 'no_such_preset'], "qbmove_emulator: robot.preset: must be one of"),
+        (['--ids', '1', '2', '3', '--robot', 'exp2_3dof', '--q0', '0.1', '0.2'],
+         'qbmove_emulator: --q0: expected 3 values (one per device of --ids [1, 2, 3]), got 2'),
+        (['--ids', '1', '--plant', 'first-order', '--q0', '0.1'],
+         'qbmove_emulator: --q0: needs --robot PRESET or --plant sim, got --plant first-order'),
+        (['--ids', '1', '--robot', 'exp2_1dof', '--plant', 'first-order'],
+         'qbmove_emulator: --robot exp2_1dof: simulates the robot, incompatible with --plant first-order'),
+        (['--ids', '1', '--plant', 'first-order', '--min-step', '-1'],
+         'qbmove_emulator: min_step: must be a finite number of seconds >= 0, got -1.0'),
+    ]
+    for argv, message in cases:
+        assert main(argv + ['--link', '/nonexistent-dir/tty']) == 2, argv
+        err = capsys.readouterr().err
+        assert err.startswith(message) and err.count('\n') == 1, (argv, err)
+
+
+def test_emulator_process_runs_the_simulated_arm_and_reports_active_devices_at_stop(tmp_path):
+    """The e2e physics (exp2_3dof at q0, stepped plant) as its own process, over the pty."""
+    link, ready = tmp_path / 'tty', tmp_path / 'ready'
+    q0 = [-0.2618, 0.2618, -0.2618]
+    proc = subprocess.Popen([sys.executable, '-m', 'soft_ilc_ros.qbmove.emulator', '--ids', '1', '2', '3',
+                             '--robot', 'exp2_3dof', '--q0', *map(str, q0), '--min-step', '0.002',
+                             '--link', str(link), '--ready-file', str(ready)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        end = time.monotonic() + 30.0
+        while not ready.exists() and proc.poll() is None and time.monotonic() < end:
+            time.sleep(0.02)
+        assert ready.exists(), proc.stderr.read() if proc.poll() is not None else 'no ready file after 30 s'
+        assert ready.read_text() == str(link) and link.is_symlink()
+        bus = QbmoveBus(open_transport('serial', port=ready.read_text()), timeout=0.5)
+        try:
+            assert bus.ping(3) == b''
+            m1, m2, shaft = bus.get_measurements(3)
+            assert ticks_to_rad(shaft, 1) == pytest.approx(q0[2], abs=1e-3)
+            assert shaft * math.pi / 2 ** (15 - 1) == pytest.approx(-0.2618, abs=1e-3)
+            assert QbmoveDevice(bus, 2).read_state().q == pytest.approx(q0[1], abs=1e-3)
+        finally:
+            bus.close()
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(5)
+    assert proc.returncode == 0, err
+    lines = out.splitlines()
+    assert 'serving on' in lines[0] and 'SimRobotPlant, min step 0.002 s' in lines[0]
+    assert lines[-1] == 'qbmove_emulator: stopped; active devices: []'
+    assert not link.exists() and not ready.exists()

@@ -39,6 +39,7 @@ def wait_for(pred, timeout=3.0):
     (dict(command_timeout=-1.0), ['command_timeout']),
     (dict(recovery_interval=1.0, recovery_interval_max=0.5), ['recovery_interval_max']),
     (dict(use_ack='yes'), ['use_ack', 'true or false']),
+    (dict(currents_every=0), ['currents_every', '[1, 1000]']),
 ])
 def test_settings_reject_bad_values_with_clear_messages(kw, words):
     with pytest.raises(ConfigError) as info:
@@ -111,6 +112,27 @@ def test_configure_activate_command_and_close(rig):
     assert not emu.device(1).active and not emu.device(2).active
     assert hw.bus is None and hw.devices == []
     hw.close()                                                # idempotent
+
+
+def test_currents_every_n_cycles_saves_round_trips():
+    """currents_every = 4: GET_MEASUREMENTS every cycle, GET_CURRENTS on every 4th; currents still published."""
+    emu = QbmoveEmulator(ids=(1,), plant=FirstOrderPlant(1))
+    hw = QbmoveHardware(QbmoveDriverSettings(device_ids=(1,), rate=200.0, timeout=0.01, command_timeout=0.0,
+                                             currents_every=4),
+                        transport_factory=lambda settings: open_transport('fake', emulator=emu))
+    try:
+        hw.configure()
+        samples = []
+        n_meas, n_cur = emu.device(1).commands.get(132, 0), emu.device(1).commands.get(133, 0)
+        hw.activate(samples.append)
+        assert wait_for(lambda: len(samples) >= 40)
+        hw.deactivate()
+        meas = emu.device(1).commands.get(132, 0) - n_meas
+        cur = emu.device(1).commands.get(133, 0) - n_cur
+        assert meas >= 40 and cur == pytest.approx(meas / 4, abs=1.5), (meas, cur)
+        assert all(len(s.effort) == 3 and all(math.isfinite(x) for x in s.effort) for s in samples)
+    finally:
+        hw.close()
 
 
 def test_lost_device_holds_others_and_recovers(rig):

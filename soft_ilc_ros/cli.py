@@ -119,6 +119,16 @@ def _r_text(R) -> str:
     return format(float(R), 'g')
 
 
+def _nonneg_int(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'must be an integer >= 0, got {text!r}') from None
+    if n < 0:
+        raise argparse.ArgumentTypeError(f'must be an integer >= 0, got {n}')
+    return n
+
+
 def _positive_int(text: str) -> int:
     try:
         n = int(text)
@@ -302,7 +312,8 @@ def cmd_simulate(args) -> int:
     bar.show()
     try:
         learn_sim = without_obstacle(sim) if impact else sim
-        result = run_experiment(ctrl, learn_sim, iterations, progress=progress)
+        result = run_experiment(ctrl, learn_sim, iterations, progress=progress,
+                                command_delay=getattr(args, 'command_delay', 0))
     finally:
         bar.close()
     comparison = None
@@ -316,6 +327,7 @@ def cmd_simulate(args) -> int:
             comparison['ilc_impact'] = (res, series)
     wall = time.monotonic() - t0
     results = build_results(exp, result, iterations, wall, comparison)
+    results['command_delay'] = int(getattr(args, 'command_delay', 0))   # samples (0: the ideal loop)
 
     # everything is computed: only now does the output directory get files (each atomically,
     # results.json last, so its presence means a complete run)
@@ -389,6 +401,9 @@ def build_parser(with_ros: bool | str = False) -> argparse.ArgumentParser:
     _add_config_options(p)
     p.add_argument('--iterations', '-k', type=_positive_int, default=None, metavar='K',
                    help='number of trials (default: controller.max_iterations)')
+    p.add_argument('--command-delay', type=_nonneg_int, default=0, metavar='L',
+                   help='control periods between a measurement and the action of its command, as in a real '
+                        'loop (the ROS drivers: 1); default 0 = the ideal loop')
     p.add_argument('--out', '-o', default=None, metavar='DIR',
                    help='output directory (default: results/<config name>)')
     p.add_argument('--no-plots', action='store_true', help='write results.json only')

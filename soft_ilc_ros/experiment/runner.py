@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -132,12 +133,19 @@ def make_learner(ctrl, R: float | None = None, options: RobustOptions | None = N
                       task_info=info)
 
 
-def run_trial(robot, controller, t, qhat, d, settle_time: float, r_hold=None, k: int = 0):
+def run_trial(robot, controller, t, qhat, d, settle_time: float, r_hold=None, k: int = 0,
+              command_delay: int = 0):
     """Run one trial of any controller with ``start(q0)``/``step(idx, q)`` on ``robot``.
 
     The robot is reset at ``qhat[0]`` (homing) and settles for ``settle_time`` s under the
     command ``(r_hold, d[0])``; then, for each grid sample, the controller gets the measured
     position and its command is held (ZOH) for one sample period.
+
+    ``command_delay`` = L > 0 models a real loop (driver: measure, publish, apply the command at a
+    later cycle): the command computed from sample ``idx`` acts on [t_idx+L, t_idx+L+1); before
+    that the hold command acts.  The controller (an :class:`OnlineController`) is told the delay
+    (``step(idx, q, lead=L)``) and what was actually applied (``record_applied``), exactly like the
+    ROS controller node.
 
     Returns
     -------
@@ -156,13 +164,22 @@ def run_trial(robot, controller, t, qhat, d, settle_time: float, r_hold=None, k:
     q = np.empty((N, J))
     r = np.empty((N, J))
     force = np.zeros(N)
+    L = int(command_delay)
+    if L < 0:
+        raise ConfigError(f'command_delay: must be an integer >= 0 (samples), got {command_delay!r}')
+    pending = deque([(np.array(qhat[0] if r_hold is None else r_hold, float), np.array(d[0], float))] * L)
     for idx in range(N):
         if idx:
             robot.advance(dt)                 # ZOH: command held for one control period
         m = robot.measure()
         q[idx] = m.q
         force[idx] = float(np.max(np.atleast_1d(getattr(m, 'contact_force', 0.0))))
-        r_cmd, d_cmd = controller.step(idx, q[idx])
+        if L:
+            pending.append(controller.step(idx, q[idx], lead=L))
+            r_cmd, d_cmd = pending.popleft()              # computed L samples ago
+            controller.record_applied(idx, r_cmd)
+        else:
+            r_cmd, d_cmd = controller.step(idx, q[idx])
         r[idx] = r_cmd
         robot.set_command(np.asarray(r_cmd, float), np.asarray(d_cmd, float))
     r_ff = getattr(controller, 'r_ff', r)
@@ -174,7 +191,7 @@ def run_trial(robot, controller, t, qhat, d, settle_time: float, r_hold=None, k:
 def run_experiment(ctrl, sim, iterations: int, R: float | None = None,
                    progress: Callable[[TrialResult], None] | None = None, out_dir=None,
                    options: RobustOptions | None = None, learner: ILCLearner | None = None,
-                   fresh: bool = True) -> ExperimentResult:
+                   fresh: bool = True, command_delay: int = 0) -> ExperimentResult:
     """Learn a task offline on the simulated robot (Algorithm 1).
 
     Parameters
@@ -197,6 +214,9 @@ def run_experiment(ctrl, sim, iterations: int, R: float | None = None,
         Continue with this learner instead of building one.
     fresh : bool
         With ``out_dir``: start from r0 even if the store holds learning for this task.
+    command_delay : int
+        Samples between a measurement and the action of the command computed from it (0: the
+        ideal loop; 1: what the ROS drivers do), see :func:`run_trial`.
     """
     if int(iterations) != iterations or iterations < 1:
         raise ConfigError(f'iterations: must be an integer >= 1, got {iterations!r}')
@@ -217,7 +237,7 @@ def run_experiment(ctrl, sim, iterations: int, R: float | None = None,
     for _ in range(int(iterations)):
         k = learner.iteration
         series = run_trial(robot, controller, learner.t, learner.qhat, learner.d,
-                           ctrl.settle_time, r_hold=learner.feedforward()[0], k=k)
+                           ctrl.settle_time, r_hold=learner.feedforward()[0], k=k, command_delay=command_delay)
         res = controller.finish()
         if not res.aborted:
             updates.append(learner.update())

@@ -9,10 +9,16 @@
 """
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 from scipy import signal
 
 from soft_ilc_ros.errors import ConfigError
+
+#: Longest state prediction (grid samples) of the delay-compensated law: extrapolating further
+#: amplifies measurement noise.
+MAX_PREDICTION = 1
 
 __all__ = ['VelocityFilter', 'zero_phase_lowpass', 'zero_phase_derivative']
 
@@ -61,6 +67,11 @@ class VelocityFilter:
         """Start a new trial at rest at position ``q0`` (or with velocity ``qd0``)."""
         self._q_prev = self._vector('q0', q0)
         self._v = np.zeros(self.n_joints) if qd0 is None else self._vector('qd0', qd0)
+
+    @property
+    def q_prev(self) -> np.ndarray:
+        """The last position sample fed (J,) (a copy)."""
+        return self._q_prev.copy()
 
     def step(self, q) -> np.ndarray:
         """Feed one position sample (J,) and return the velocity estimate (J,)."""
@@ -134,3 +145,24 @@ def zero_phase_derivative(x, dt: float, cutoff_hz: float | None = None) -> np.nd
     if x.shape[0] < 2:
         return np.zeros_like(x)
     return np.gradient(x, _check_positive('dt', dt), axis=0, edge_order=2 if x.shape[0] > 2 else 1)
+
+
+def predict_state(velocity_filter, q, q_prev, qd, horizon: int):
+    """State ``horizon`` samples ahead, for a law whose command acts ``horizon`` samples late.
+
+    Constant-velocity extrapolation of the position (q + h (q - q_prev)) fed through a COPY of
+    the causal velocity filter (whose last output is ``qd``), so the predicted velocity is what
+    the filter will output then (the same filtered quantity the law uses without delay).
+    ``horizon = 0`` returns ``(q, qd)``.
+
+    Returns
+    -------
+    q_pred, qd_pred : ndarray (J,)
+    """
+    f = copy.copy(velocity_filter)      # step() rebinds its state arrays: a shallow copy is safe
+    q = np.asarray(q, float)
+    dq = q - np.asarray(q_prev, float)
+    qd = np.asarray(qd, float)
+    for i in range(1, horizon + 1):
+        qd = f.step(q + i * dq)
+    return q + horizon * dq, qd

@@ -37,7 +37,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from soft_ilc_ros.errors import ConfigError, StateError
-from soft_ilc_ros.ilc.filters import VelocityFilter, zero_phase_derivative, zero_phase_lowpass
+from soft_ilc_ros.ilc.filters import (MAX_PREDICTION, VelocityFilter, predict_state, zero_phase_derivative,
+                                     zero_phase_lowpass)
 from soft_ilc_ros.ilc.store import LearnerStore, array_digest
 
 __all__ = ['RobustOptions', 'TrialResult', 'ILCLearner', 'OnlineController',
@@ -559,23 +560,49 @@ class OnlineController:
         self.r_fb = np.full((N, J), np.nan)
         self.running, self.aborted, self.reason = True, False, ''
 
-    def step(self, idx: int, q_measured):
-        """Apply the law at grid sample ``idx``; returns the commands ``(r (J,), d (J,))``."""
+    def step(self, idx: int, q_measured, lead: int = 0):
+        """Apply the law at grid sample ``idx``; returns the commands ``(r (J,), d (J,))``.
+
+        ``lead`` > 0: the command will act ``lead`` samples after this measurement (a real loop's
+        delay), so it is computed for sample ``a = idx + lead`` from the state predicted that far
+        ahead (:func:`~soft_ilc_ros.ilc.filters.predict_state`, at most ``MAX_PREDICTION`` samples),
+        as the ROS controller node does; the caller reports what was actually applied with
+        :meth:`record_applied`.
+        """
         if not self.running:
             raise StateError('OnlineController.step: call start(q0) first')
         if not 0 <= idx < self.learner.n_samples:
             raise StateError(f'OnlineController.step: idx must be in [0, {self.learner.n_samples - 1}], got {idx}')
         q = np.asarray(q_measured, float).reshape(-1)
+        q_prev = self.filter.q_prev
         qd = self.filter.step(q)
+        self.q[idx], self.qd[idx] = q, qd
+        if lead > 0:
+            a = min(idx + int(lead), self.learner.n_samples - 1)
+            q_pred, qd_pred = predict_state(self.filter, q, q_prev, qd, min(a - idx, MAX_PREDICTION))
+            r, r_ff, r_fb = self.learner.online(a, q_pred, qd_pred)
+            self.r[a], self.r_ff[a], self.r_fb[a] = r, r_ff, r_fb
+            self._check_abort(idx, q)
+            return r, self.learner.d[a].copy()
         r, r_ff, r_fb = self.learner.online(idx, q, qd)
-        self.q[idx], self.qd[idx], self.r[idx], self.r_ff[idx], self.r_fb[idx] = q, qd, r, r_ff, r_fb
+        self.r[idx], self.r_ff[idx], self.r_fb[idx] = r, r_ff, r_fb
+        self._check_abort(idx, q)
+        return r, self.learner.d[idx].copy()
+
+    def record_applied(self, idx: int, r_applied) -> None:
+        """The input ``r`` (J,) actually in effect on [t_idx, t_idx+1) (r^k of the update)."""
+        r = np.asarray(r_applied, float).reshape(-1)
+        self.r[idx] = r
+        self.r_ff[idx] = self.learner.feedforward()[idx]
+        self.r_fb[idx] = r - self.r_ff[idx]
+
+    def _check_abort(self, idx: int, q) -> None:
         if self.abort_error is not None and not self.aborted:
             err = np.max(np.abs(self.learner.qhat[idx] - q))
             if err > self.abort_error:
                 self.aborted = True
                 self.reason = (f'|qhat - q| = {err:.3f} rad at t = {self.learner.t[idx]:.3f} s '
                                f'exceeds abort_error = {self.abort_error} rad')
-        return r, self.learner.d[idx].copy()
 
     def abort(self, reason: str) -> None:
         """Mark the running trial as aborted (it will not be learned from)."""

@@ -44,7 +44,6 @@ learned from.
 from __future__ import annotations
 
 import array
-import copy
 import json
 import math
 import os
@@ -71,6 +70,7 @@ from std_srvs.srv import Trigger
 from soft_ilc_ros import params as P
 from soft_ilc_ros.driver.core import joint_names
 from soft_ilc_ros.errors import SoftIlcError, StateError
+from soft_ilc_ros.ilc.filters import MAX_PREDICTION, predict_state
 from soft_ilc_ros.nodes.ros_common import (descriptor_from_param_spec, raise_priority, run_node,
                                           tighten_switch_interval)
 from soft_ilc_ros.recording.bag import BagRecorder, bag_name
@@ -79,8 +79,6 @@ from soft_ilc_ros.recording.bag import BagRecorder, bag_name
 MAX_GAP_SAMPLES = 50
 #: Largest feed-forward lead (grid samples) used to compensate the command delay.
 MAX_ADVANCE = 4
-#: Longest state prediction (grid samples): extrapolating further amplifies measurement noise.
-MAX_PREDICTION = 1
 #: Wait for the very first joint state (DDS discovery of a driver just started), s.
 FIRST_STATE_WAIT = 3.0
 #: Nice decrement of the controller process (see :func:`raise_priority`).
@@ -229,27 +227,6 @@ class CommandLog:
         idx = np.where(m >= 0, at_cycle[np.clip(m, 0, None)] if len(cyc) else 0, 0)
         idx = np.clip(idx, 0, None)
         return self._r[idx].copy(), self._a[idx].copy()
-
-
-def predict_state(velocity_filter, q, q_prev, qd, horizon: int):
-    """State ``horizon`` samples ahead, for a law whose command acts ``horizon`` samples late.
-
-    Constant-velocity extrapolation of the position (q + h (q - q_prev)) fed through a COPY of
-    the causal velocity filter (whose last output is ``qd``), so the predicted velocity is what
-    the filter will output then (the same filtered quantity the law uses without delay).
-    ``horizon = 0`` returns ``(q, qd)``.
-
-    Returns
-    -------
-    q_pred, qd_pred : ndarray (J,)
-    """
-    f = copy.copy(velocity_filter)      # step() rebinds its state arrays: a shallow copy is safe
-    q = np.asarray(q, float)
-    dq = q - np.asarray(q_prev, float)
-    qd = np.asarray(qd, float)
-    for i in range(1, horizon + 1):
-        qd = f.step(q + i * dq)
-    return q + horizon * dq, qd
 
 
 def minimum_jerk_blend(s: float) -> float:

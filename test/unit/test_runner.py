@@ -1,4 +1,5 @@
 """Offline experiment loop: homing, ZOH sampling, updates, persistence, PII baseline (28)."""
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -6,8 +7,9 @@ import pytest
 
 from soft_ilc_ros.errors import ConfigError
 from soft_ilc_ros.experiment import runner
-from soft_ilc_ros.experiment.runner import (PIIController, run_baseline_pii, run_experiment,
+from soft_ilc_ros.experiment.runner import (PIIController, make_learner, make_robot, run_baseline_pii, run_experiment,
                                             run_trial, without_obstacle)
+from soft_ilc_ros.ilc.learner import OnlineController
 from soft_ilc_ros.params import load_experiment
 
 
@@ -151,3 +153,48 @@ def test_replay_uses_the_learned_input_and_never_learns(config_dir_module):
     np.testing.assert_allclose(series.r_ff, learned.learner.feedforward())
     assert series.peak_contact_force > 0.5                      # the bar is hit
     assert res.E > 10 * learned.E[-1]                          # ... and stops the motion
+
+
+# ------------------------------------------------------------------ command delay (the real loop)
+def _exp2_3dof_short(R=None):
+    from soft_ilc_ros.params import load_experiment
+    over = ['controller.trajectory.duration=4.0', 'controller.settle_time=0.3']
+    if R is not None:
+        over += [('controller', 'R', R), ('controller', 'R_joints', [])]
+    return load_experiment(Path(__file__).resolve().parents[2] / 'config' / 'paper_exp2_3dof.yaml', over)
+
+
+def test_command_delay_one_sample_is_compensated_on_exp2_3dof():
+    """The shipped 3-dof config (R_joints = [3, 10, 10]) learns the same with the drivers' 1-sample
+    command delay as without; the paper's R = 3 on every joint chatters (12-15 Hz mode of joints 2-3)
+    as soon as the command acts one sample late -- the reason for R_joints."""
+    ctrl, sim = _exp2_3dof_short()
+    ideal = run_experiment(ctrl, sim, iterations=5)
+    delayed = run_experiment(ctrl, sim, iterations=5, command_delay=1)
+    E0 = [tr.E for tr in ideal.iterations]
+    E1 = [tr.E for tr in delayed.iterations]
+    assert all(b < a for a, b in zip(E1, E1[1:])), E1                 # decreasing every trial
+    assert E1[-1] < 0.8 * E1[0], E1
+    np.testing.assert_allclose(E1, E0, rtol=0.05)                     # the prediction compensates the delay
+    ctrl3, sim3 = _exp2_3dof_short(R=3.0)
+    assert [g.R for g in make_learner(ctrl3).gains] == [3.0, 3.0, 3.0]
+    chatter = run_experiment(ctrl3, sim3, iterations=3, command_delay=1)
+    fb_ok = max(tr.feedback_rms for tr in delayed.iterations)
+    assert min(tr.feedback_rms for tr in chatter.iterations) > 2.0 * fb_ok, \
+        ([tr.feedback_rms for tr in chatter.iterations], fb_ok)
+
+
+def test_command_delay_records_the_applied_input():
+    """r^k handed to the update is what acted on each interval: the hold command first, then the
+    command computed L samples earlier."""
+    ctrl, sim = _exp2_3dof_short()
+    learner = make_learner(ctrl)
+    controller = OnlineController(learner)
+    robot = make_robot(sim)
+    series = run_trial(robot, controller, learner.t, learner.qhat, learner.d, 0.1,
+                       r_hold=learner.feedforward()[0], command_delay=2)
+    np.testing.assert_array_equal(series.r[:2], np.tile(learner.feedforward()[0], (2, 1)))
+    np.testing.assert_array_equal(controller.r, series.r)
+    with pytest.raises(ConfigError, match='command_delay'):
+        run_trial(make_robot(sim), OnlineController(learner), learner.t, learner.qhat, learner.d, 0.0,
+                  command_delay=-1)

@@ -22,7 +22,7 @@
     # its measurement, which is what every real loop does (driver: read, publish, apply next cycle):
     # measured off-line with a 1-sample command delay, E(1..5) = 0.054, 0.039, 0.046, 0.050, 0.041
     # (4 s trials, feedback chattering at 12.5 Hz) vs 0.037 ... 0.025 without delay.  [3, 10, 10]
-    # learns the same with 0, 1 or 2 samples of delay (30 iterations: -88.3 / -88.0 / -86.6 %).
+    # learns the same with 0, 1 or 2 samples of delay (30 iterations: -88.4 / -88.1 / -86.7 %).
     R_joints: [3.0, 10.0, 10.0]
     delta: 0.0
     epsilon: 0.9

@@ -1,12 +1,12 @@
 """End to end without hardware: the qbmove_driver executable against the firmware emulator on a pty.
 
-The emulator runs in this test process (serving a pseudo-terminal behind a symlink), the driver
-and the controller run as processes (console scripts), talking DDS on loopback in the test's own
-domain.  Signal tests check the emulator's activation state after the driver exited.
+The signal tests run the emulator in this test process (serving a pseudo-terminal behind a symlink)
+and check its activation state after the driver exited; the full-stack test runs it as its own
+process (``qbmove_emulator --robot ...``) like the device it stands for.  The driver and the
+controller run as processes (console scripts), talking DDS on loopback in the test's own domain.
 """
 import json
 import math
-import os
 import signal
 import subprocess
 import time

@@ -1,64 +1,89 @@
 """Loop rate of the qbmove hardware driver against the firmware emulator on a real pty (no ROS).
 
-Prints, for 3 devices at the requested rate: achieved loop rate, overruns, worst cycle time and the
-bus counters, without faults and with 5 % dropped replies + 1 % corrupted bytes.  The emulator runs
-in this process (it shares the GIL with the loop, so the figures are pessimistic).
+The emulator runs as its own process (``qbmove_emulator``; on hardware the device side costs the host
+no CPU), the driver loop (:class:`QbmoveHardware`) in this one with the GIL switch interval the
+driver node uses.  Prints, for 1 and 3 devices at the requested rates: achieved loop rate, overruns,
+worst cycle time and the bus counters, without faults and with 5 % dropped replies + 1 % corrupted
+bytes, and with ``currents_every`` (GET_CURRENTS every N-th cycle only).
 
-    .venv/bin/python bench/bench_qbmove_driver.py [--seconds 4] [--rate 200] [--timeout 0.005]
+    .venv/bin/python bench/bench_qbmove_driver.py [--seconds 4] [--rates 100 200] [--timeout 0.005]
 """
 import argparse
 import logging
 import os
+import subprocess
 import sys
 import tempfile
 import time
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..'))
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
 
 from soft_ilc_ros.driver.qbmove_hw import QbmoveDriverSettings, QbmoveHardware  # noqa: E402
-from soft_ilc_ros.qbmove.emulator import Faults, FirstOrderPlant, QbmoveEmulator  # noqa: E402
 
-IDS = (1, 2, 3)
+#: The emulator injects its faults this long after start (the driver configures before).
+FAULTS_AFTER = 2.0
 
 
-def run(seconds, rate, timeout, faults):
-    emu = QbmoveEmulator(ids=IDS, plant=FirstOrderPlant(len(IDS)))
-    link = os.path.join(tempfile.mkdtemp(prefix='bench_qbmove_'), 'ttyQB0')
-    server = emu.serve_pty(link)
-    hw = QbmoveHardware(QbmoveDriverSettings(device_ids=IDS, serial_port=link, rate=rate, timeout=timeout,
-                                             command_timeout=0.0))
+def run(ids, seconds, rate, timeout, drop, corrupt, currents_every):
+    tmp = tempfile.mkdtemp(prefix='bench_qbmove_')
+    link, ready = os.path.join(tmp, 'ttyQB0'), os.path.join(tmp, 'ready')
+    emu = subprocess.Popen([sys.executable, '-m', 'soft_ilc_ros.qbmove.emulator', '--ids', *map(str, ids),
+                            '--plant', 'first-order', '--link', link, '--ready-file', ready, '--nice', '10',
+                            '--drop', str(drop), '--corrupt', str(corrupt), '--seed', '1',
+                            '--faults-after', str(FAULTS_AFTER)],
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT)
+    t0 = time.monotonic()
+    end = t0 + 30.0
+    while not os.path.exists(ready):
+        if time.monotonic() > end or emu.poll() is not None:
+            raise SystemExit('emulator did not start')
+        time.sleep(0.05)
+    hw = QbmoveHardware(QbmoveDriverSettings(device_ids=tuple(ids), serial_port=link, rate=rate, timeout=timeout,
+                                             command_timeout=0.0, max_repeats=2, currents_every=currents_every))
     try:
-        hw.configure()
-        n = [0]
-        hw.activate(lambda smp: n.__setitem__(0, n[0] + 1))
-        emu.faults = faults
-        hw.loop_stats()                                  # start the measuring window
+        hw.configure()                                    # before the faults start (the 1201-byte
+        hw.activate(lambda smp: None)                     # parameter list would never pass 1 %/byte)
+        time.sleep(max(0.0, t0 + FAULTS_AFTER + 0.2 - time.monotonic()))
+        hw.loop_stats()                                   # start the measuring window
         time.sleep(seconds)
         stats = hw.loop_stats()
-        counters = {k: sum(hw.counters(i)[k] for i in IDS) for k in ('transactions', 'retries', 'timeouts',
-                                                                       'lost_replies', 'corrupted_replies')}
+        counters = {k: sum(hw.counters(i)[k] for i in ids) for k in ('transactions', 'retries', 'timeouts',
+                                                                      'lost_replies', 'corrupted_replies')}
         lost = [h.name for h in hw.health if h.state != 'ok']
     finally:
         hw.close()
-        server.stop()
-    return stats, counters, n[0], lost
+        emu.terminate()
+        emu.wait(10)
+    return stats, counters, lost
 
 
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument('--seconds', type=float, default=4.0)
-    ap.add_argument('--rate', type=float, default=200.0)
-    ap.add_argument('--timeout', type=float, default=0.005)
+    ap.add_argument('--rates', type=float, nargs='+', default=[100.0, 200.0])
+    ap.add_argument('--timeout', type=float, default=0.005, help='reply timeout per attempt (s)')
     a = ap.parse_args()
-    logging.basicConfig(level=logging.ERROR)          # per-cycle read warnings would flood the output
-    print(f'qbmove driver loop, {len(IDS)} devices on one pty, nominal {a.rate:g} Hz, reply timeout {a.timeout:g} s')
-    for label, faults in (('no faults', Faults()),
-                          ('5% dropped + 1%/byte corrupted', Faults(drop_prob=0.05, corrupt_prob=0.01))):
-        stats, c, samples, lost = run(a.seconds, a.rate, a.timeout, faults)
-        print(f'  {label:32s} achieved {stats["achieved_rate"]:7.1f} Hz  overruns {stats["overruns"]:5d}  '
-              f'worst cycle {1e3 * stats["max_cycle_time"]:6.2f} ms  samples {samples}  '
-              f'transactions {c["transactions"]}  retries {c["retries"]}  lost {c["lost_replies"]}  '
-              f'corrupted {c["corrupted_replies"]}  timeouts {c["timeouts"]}  devices lost {lost or "none"}')
+    logging.basicConfig(level=logging.CRITICAL)       # per-cycle read warnings would flood the output
+    rate_max = max(a.rates)
+    sys.setswitchinterval(min(sys.getswitchinterval(), 0.05 / rate_max))   # as the driver node does
+    try:
+        os.nice(-10)                                   # as the driver node does (when permitted)
+    except OSError:
+        pass
+    print(f'qbmove driver loop over a pty, emulator in its own process, reply timeout {a.timeout:g} s')
+    cases = [('no faults', 0.0, 0.0, 1), ('5% dropped + 1%/byte corrupted', 0.05, 0.01, 1),
+             ('no faults, currents_every 10', 0.0, 0.0, 10),
+             ('faults, currents_every 10', 0.05, 0.01, 10)]
+    for ids in ((1,), (1, 2, 3)):
+        for rate in a.rates:
+            print(f'{len(ids)} device(s) at {rate:g} Hz')
+            for label, drop, corrupt, every in cases:
+                stats, c, lost = run(ids, a.seconds, rate, a.timeout, drop, corrupt, every)
+                print(f'  {label:32s} achieved {stats["achieved_rate"]:6.1f} Hz  overruns {stats["overruns"]:4d}  '
+                      f'worst cycle {1e3 * stats["max_cycle_time"]:6.2f} ms  transactions {c["transactions"]:5d}  '
+                      f'retries {c["retries"]:4d}  lost {c["lost_replies"]:4d}  corrupted {c["corrupted_replies"]:4d}  '
+                      f'devices lost {lost or "none"}', flush=True)
 
 
 if __name__ == '__main__':

@@ -860,6 +860,8 @@ def main(argv=None) -> int:
     ap.add_argument('--delay', type=float, default=0.0, help='extra delay (s) of delayed replies')
     ap.add_argument('--delay-prob', type=float, default=0.0, help='probability of delaying a reply')
     ap.add_argument('--seed', type=int, default=0)
+    ap.add_argument('--faults-after', type=float, default=0.0, metavar='S',
+                    help='inject the faults only S seconds after start (lets a host configure first)')
     ap.add_argument('--watchdog-action', choices=('hold', 'off'), default='hold')
     args = ap.parse_args(argv)
     if args.nice:
@@ -872,10 +874,14 @@ def main(argv=None) -> int:
         _remove_ready_file(args.ready_file)               # stale file of an earlier run: not ready yet
     try:
         plant = _cli_plant(args)
+        if not (math.isfinite(args.faults_after) and args.faults_after >= 0):
+            raise ConfigError(f'--faults-after: must be a number of seconds >= 0, got {args.faults_after!r}')
+        faults = Faults(drop_prob=args.drop, corrupt_prob=args.corrupt, delay=args.delay,
+                        delay_prob=args.delay_prob)
+        faults.validate()
         emu = QbmoveEmulator(ids=args.ids, plant=plant, plant_kind=args.plant, seed=args.seed,
                              watchdog_action=args.watchdog_action,
-                             faults=Faults(drop_prob=args.drop, corrupt_prob=args.corrupt,
-                                           delay=args.delay, delay_prob=args.delay_prob))
+                             faults=faults if args.faults_after == 0 else Faults())
     except (ConfigError, OSError, QbmoveConnectionError) as exc:
         print(f'qbmove_emulator: {exc}', file=sys.stderr, flush=True)
         return 2
@@ -908,6 +914,10 @@ def main(argv=None) -> int:
                 print(f'qbmove_emulator: --ready-file {args.ready_file}: {exc}', file=sys.stderr, flush=True)
                 return 2
         try:
+            if args.faults_after > 0 and not stop.wait(args.faults_after):
+                with emu.lock:
+                    emu.faults = faults
+                print(f'qbmove_emulator: faults on: {faults}', flush=True)
             while not stop.wait(0.5):
                 pass
         except KeyboardInterrupt:

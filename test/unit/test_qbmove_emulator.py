@@ -413,6 +413,10 @@ def test_main_rejects_bad_robot_and_q0_options(capsys):
          'qbmove_emulator: --robot exp2_1dof: simulates the robot, incompatible with --plant first-order'),
         (['--ids', '1', '--plant', 'first-order', '--min-step', '-1'],
          'qbmove_emulator: min_step: must be a finite number of seconds >= 0, got -1.0'),
+        (['--ids', '1', '--plant', 'first-order', '--faults-after', '-2'],
+         'qbmove_emulator: --faults-after: must be a number of seconds >= 0, got -2.0'),
+        (['--ids', '1', '--plant', 'first-order', '--drop', '1.5'],
+         'qbmove_emulator: faults.drop_prob: must be in [0, 1], got 1.5'),
     ]
     for argv, message in cases:
         assert main(argv + ['--link', '/nonexistent-dir/tty']) == 2, argv
@@ -420,19 +424,38 @@ def test_main_rejects_bad_robot_and_q0_options(capsys):
         assert err.startswith(message) and err.count('\n') == 1, (argv, err)
 
 
+def _start_emulator_process(args, link, ready):
+    """``qbmove_emulator ARGS --link LINK --ready-file READY`` as a process, returned once it serves."""
+    proc = subprocess.Popen([sys.executable, '-m', 'soft_ilc_ros.qbmove.emulator', *args, '--link', str(link),
+                             '--ready-file', str(ready)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    end = time.monotonic() + 30.0
+    while not ready.exists() and proc.poll() is None and time.monotonic() < end:
+        time.sleep(0.02)
+    if not ready.exists():
+        proc.kill()
+        out, err = proc.communicate(timeout=10)
+        pytest.fail(f'emulator not serving after 30 s: {err or out}')
+    return proc
+
+
+def _stop_emulator_process(proc, kill=False):
+    """SIGTERM (or, with ``kill``, SIGKILL if still running) and wait; returns ``(stdout, stderr)``."""
+    if kill:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(5)
+        return None
+    proc.send_signal(signal.SIGTERM)
+    return proc.communicate(timeout=10)
+
+
 def test_emulator_process_runs_the_simulated_arm_and_reports_active_devices_at_stop(tmp_path):
     """The e2e physics (exp2_3dof at q0, stepped plant) as its own process, over the pty."""
     link, ready = tmp_path / 'tty', tmp_path / 'ready'
     q0 = [-0.2618, 0.2618, -0.2618]
-    proc = subprocess.Popen([sys.executable, '-m', 'soft_ilc_ros.qbmove.emulator', '--ids', '1', '2', '3',
-                             '--robot', 'exp2_3dof', '--q0', *map(str, q0), '--min-step', '0.002',
-                             '--link', str(link), '--ready-file', str(ready)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = _start_emulator_process(['--ids', '1', '2', '3', '--robot', 'exp2_3dof', '--q0', *map(str, q0),
+                                    '--min-step', '0.002'], link, ready)
     try:
-        end = time.monotonic() + 30.0
-        while not ready.exists() and proc.poll() is None and time.monotonic() < end:
-            time.sleep(0.02)
-        assert ready.exists(), proc.stderr.read() if proc.poll() is not None else 'no ready file after 30 s'
         assert ready.read_text() == str(link) and link.is_symlink()
         bus = QbmoveBus(open_transport('serial', port=ready.read_text()), timeout=0.5)
         try:
@@ -443,14 +466,33 @@ def test_emulator_process_runs_the_simulated_arm_and_reports_active_devices_at_s
             assert QbmoveDevice(bus, 2).read_state().q == pytest.approx(q0[1], abs=1e-3)
         finally:
             bus.close()
-        proc.send_signal(signal.SIGTERM)
-        out, err = proc.communicate(timeout=10)
+        out, err = _stop_emulator_process(proc)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait(5)
+        _stop_emulator_process(proc, kill=True)
     assert proc.returncode == 0, err
     lines = out.splitlines()
     assert 'serving on' in lines[0] and 'SimRobotPlant, min step 0.002 s' in lines[0]
     assert lines[-1] == 'qbmove_emulator: stopped; active devices: []'
     assert not link.exists() and not ready.exists()
+
+
+def test_emulator_process_faults_after_delay(tmp_path):
+    """--faults-after S: clean replies first (the host configures), the injected faults after S."""
+    link, ready = tmp_path / 'tty', tmp_path / 'ready'
+    proc = _start_emulator_process(['--ids', '1', '--plant', 'first-order', '--drop', '1.0',
+                                    '--faults-after', '3.0'], link, ready)
+    try:
+        bus = QbmoveBus(open_transport('serial', port=str(link)), timeout=0.2, max_repeats=0)
+        try:
+            assert bus.is_alive(1, timeout=0.2)                        # before: every reply arrives
+            end = time.monotonic() + 10.0
+            while bus.is_alive(1, timeout=0.2) and time.monotonic() < end:
+                time.sleep(0.1)
+            assert not bus.is_alive(1, timeout=0.2)                    # after: every reply dropped
+        finally:
+            bus.close()
+        out, err = _stop_emulator_process(proc)
+    finally:
+        _stop_emulator_process(proc, kill=True)
+    assert proc.returncode == 0, err
+    assert 'faults on: ' in out and 'drop_prob=1.0' in out

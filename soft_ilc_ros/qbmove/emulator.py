@@ -826,9 +826,10 @@ def main(argv=None) -> int:
         qbmove_emulator [--ids ID [ID ...]] [--link PATH | --can CHANNEL [--can-interface IF]]
                         [--plant {auto,sim,first-order}] [--robot PRESET] [--q0 Q [Q ...]] [--min-step S]
                         [--nice N] [--ready-file PATH] [--drop P] [--corrupt P] [--delay S] [--delay-prob P]
-                        [--seed N] [--watchdog-action {hold,off}]
+                        [--seed N] [--faults-after S] [--watchdog-action {hold,off}]
 
-    ``--robot PRESET`` backs the devices with ``SimRobotPlant(SimulatedRobot(robot_preset(PRESET)), q0)``
+    ``--faults-after S`` starts the injected faults S seconds after serving (so a host can configure
+    first: the 1201-byte parameter list rarely survives a per-byte corruption).  ``--robot PRESET`` backs the devices with ``SimRobotPlant(SimulatedRobot(robot_preset(PRESET)), q0)``
     (one device per joint, ``--q0`` the initial shaft positions in rad); ``--min-step S`` wraps the plant in
     :class:`SteppedPlant`.  Prints ``qbmove_emulator: devices ... serving on ...`` when up, then writes the
     serving path to ``--ready-file`` (a stale one is removed at start, ours at exit), and prints

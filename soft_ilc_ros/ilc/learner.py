@@ -598,10 +598,12 @@ class OnlineController:
 
     def _check_abort(self, idx: int, q) -> None:
         if self.abort_error is not None and not self.aborted:
-            err = np.max(np.abs(self.learner.qhat[idx] - q))
+            e_abs = np.abs(self.learner.qhat[idx] - q)
+            err = float(np.max(e_abs))
             if err > self.abort_error:
                 self.aborted = True
-                self.reason = (f'|qhat - q| = {err:.3f} rad at t = {self.learner.t[idx]:.3f} s '
+                self.reason = (f'|qhat - q| = {err:.3f} rad ({self.learner.joints[int(np.argmax(e_abs))]}) '
+                               f'at t = {self.learner.t[idx]:.3f} s '
                                f'exceeds abort_error = {self.abort_error} rad')
 
     def abort(self, reason: str) -> None:

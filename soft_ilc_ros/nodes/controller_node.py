@@ -608,10 +608,12 @@ class ControllerNode(Node):
                 vf_last = s.q
                 if j >= 0:
                     qd_grid[max(next_idx, 0):j + 1] = qd
-                    err = float(np.max(np.abs(ref.q[j] - s.q)))
+                    e_abs = np.abs(ref.q[j] - s.q)
+                    err = float(np.max(e_abs))
                     if err > self.cfg.abort_error:
-                        raise TrialAborted(f'|qhat - q| = {err:.3f} rad at t = {ref.t[j]:.3f} s '
-                                           f'exceeds abort_error = {self.cfg.abort_error:g} rad')
+                        raise TrialAborted(f'|qhat - q| = {err:.3f} rad ({self.devices[int(np.argmax(e_abs))]}) '
+                                           f'at t = {ref.t[j]:.3f} s exceeds abort_error = '
+                                           f'{self.cfg.abort_error:g} rad')
                 if j >= 0 and next_idx <= 0:
                     self._activity = f'trial {k}'
                     self._recording = self.recorder is not None

@@ -143,8 +143,9 @@ def test_full_stack_learns_shortened_exp2(procs, tmp_path, n):
             timing = (f'driver loop: achieved rate min {min(rates, default=0):.1f} Hz, overruns '
                       f'{loop_diag[-1]["overruns"] if loop_diag else "?"}, worst cycle '
                       f'{loop_diag[-1]["max_cycle_time"] if loop_diag else "?"} s; controller {reply.get("timing")}')
-            assert ok, (reply, timing, (tmp_path / 'controller.log').read_text()[-3000:],
-                        (tmp_path / 'driver.log').read_text()[-3000:])
+            assert ok, (f'trial {k} (E so far {E}): {reply.get("reason")}\n{timing}\n--- controller.log\n'
+                        f'{(tmp_path / "controller.log").read_text()[-3000:]}\n--- driver.log\n'
+                        f'{(tmp_path / "driver.log").read_text()[-3000:]}')
             assert reply['k'] == k
             E.append(reply['E'])
         assert device_level and all(level == 0 for level in device_level.values()), device_level  # all OK

@@ -99,7 +99,7 @@ def test_full_stack_learns_shortened_exp2(procs, tmp_path, n):
     Three processes, as on a real set-up: the firmware emulator (``qbmove_emulator --robot exp2_Ndof``,
     the device side, which on hardware costs the host no CPU), the driver and the controller, each
     with a raised priority like ``soft-ilc demo`` gives its processes.  The paper's config is used as
-    shipped (for 3 dof: R_joints = [3, 10, 10], see config/paper_exp2_3dof.yaml), shortened to 4 s.
+    shipped (for 3 dof: R_joints = [3, 30, 30], see config/paper_exp2_3dof.yaml), shortened to 4 s.
     """
     from soft_ilc_ros.cli_ros import TriggerClient, raise_priority_preexec, service_name
 
@@ -150,7 +150,7 @@ def test_full_stack_learns_shortened_exp2(procs, tmp_path, n):
             E.append(reply['E'])
         assert device_level and all(level == 0 for level in device_level.values()), device_level  # all OK
     print(f'full stack (emulated hardware, {n} dof) E(k) =', [f'{e:.5f}' for e in E], timing)
-    assert E[-1] < 0.85 * E[0], E                                     # it learns (offline 4 s runs: -28 %)
+    assert E[-1] < 0.85 * E[0], E                                     # it learns (offline 4 s runs: -27 %)
     assert sum(b < a for a, b in zip(E, E[1:])) >= 3, E             # decreasing (allowing one plateau)
     from soft_ilc_ros.cli_ros import stop_process
     assert stop_process(emulator) == 0

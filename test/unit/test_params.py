@@ -260,8 +260,8 @@ def test_exp2_and_exp3_configs():
     for n in (1, 2, 3):
         ctrl, sim = P.load_experiment(CONFIG / f'paper_exp2_{n}dof.yaml')
         ref = ctrl.reference()
-        # the paper's R = 3; on 3 dof the two light outer joints get R_i = 10 (see the config's comment)
-        assert ctrl.n_joints == n and ctrl.R == ([3.0, 10.0, 10.0] if n == 3 else 3.0)
+        # the paper's R = 3; on 3 dof the two light outer joints get R_i = 30 (see the config's comment)
+        assert ctrl.n_joints == n and ctrl.R == ([3.0, 30.0, 30.0] if n == 3 else 3.0)
         assert ref.t[-1] == pytest.approx(20.0, abs=0.01)
         assert np.allclose(ref.q[0], [(-1) ** (i + 1) * math.pi / 12 for i in range(n)])       # (29)
         d = ctrl.stiffness_samples(ref)

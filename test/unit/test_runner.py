@@ -165,7 +165,7 @@ def _exp2_3dof_short(R=None):
 
 
 def test_command_delay_one_sample_is_compensated_on_exp2_3dof():
-    """The shipped 3-dof config (R_joints = [3, 10, 10]) learns the same with the drivers' 1-sample
+    """The shipped 3-dof config (R_joints = [3, 30, 30]) learns the same with the drivers' 1-sample
     command delay as without; the paper's R = 3 on every joint chatters (12-15 Hz mode of joints 2-3)
     as soon as the command acts one sample late -- the reason for R_joints."""
     ctrl, sim = _exp2_3dof_short()

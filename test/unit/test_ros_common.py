@@ -1,9 +1,12 @@
 """ros_common message helpers (no DDS needed)."""
 import math
 
+import pytest
+
 from sensor_msgs.msg import JointState
 
-from soft_ilc_ros.nodes.ros_common import build_joint_state, ns_to_stamp, parse_joint_state, stamp_to_ns
+from soft_ilc_ros.nodes.ros_common import (build_joint_state, ns_to_stamp, parse_joint_state, raise_priority,
+                                          stamp_to_ns, tighten_switch_interval)
 
 
 def test_stamp_round_trip():
@@ -28,3 +31,32 @@ def test_parse_fills_missing_fields_with_nan():
     p = parse_joint_state(msg)
     assert p.position[0] == 0.5 and math.isnan(p.position[1])
     assert all(math.isnan(v) for v in p.velocity + p.effort)
+
+
+def test_tighten_switch_interval_lowers_never_raises():
+    import sys
+    saved = sys.getswitchinterval()
+    try:
+        sys.setswitchinterval(0.005)
+        assert tighten_switch_interval(1.0 / 200.0) == pytest.approx(0.00025)     # 5 % of the period
+        assert sys.getswitchinterval() == pytest.approx(0.00025)
+        assert tighten_switch_interval(1.0) == pytest.approx(0.00025)             # a slower loop: unchanged
+        assert tighten_switch_interval(1e-6) == pytest.approx(1e-4)               # floor 0.1 ms
+    finally:
+        sys.setswitchinterval(saved)
+
+
+def test_raise_priority_can_be_disabled(monkeypatch):
+    import os
+    calls = []
+    monkeypatch.setattr(os, 'nice', lambda inc: calls.append(inc) or 0)
+    monkeypatch.setenv('SOFT_ILC_NO_PRIORITY', '1')
+    assert raise_priority(10) is False and calls == []
+    monkeypatch.delenv('SOFT_ILC_NO_PRIORITY')
+    assert raise_priority(10) is True and calls == [-10]
+    assert raise_priority(0) is False and calls == [-10]
+
+    def refuse(inc):
+        raise PermissionError('not permitted')
+    monkeypatch.setattr(os, 'nice', refuse)
+    assert raise_priority(10) is False                                        # no CAP_SYS_NICE: unchanged

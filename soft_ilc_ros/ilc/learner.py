@@ -553,6 +553,7 @@ class OnlineController:
         """Begin trial k at measured position ``q0`` (J,)."""
         N, J = self.learner.n_samples, self.learner.n_joints
         self.filter.reset(q0)
+        self._r_ff_trial = self.learner.feedforward()     # r_ff^k, fixed during the trial (one copy)
         self.q = np.full((N, J), np.nan)
         self.qd = np.full((N, J), np.nan)
         self.r = np.full((N, J), np.nan)
@@ -593,7 +594,7 @@ class OnlineController:
         """The input ``r`` (J,) actually in effect on [t_idx, t_idx+1) (r^k of the update)."""
         r = np.asarray(r_applied, float).reshape(-1)
         self.r[idx] = r
-        self.r_ff[idx] = self.learner.feedforward()[idx]
+        self.r_ff[idx] = self._r_ff_trial[idx]
         self.r_fb[idx] = r - self.r_ff[idx]
 
     def _check_abort(self, idx: int, q) -> None:

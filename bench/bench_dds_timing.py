@@ -52,12 +52,16 @@ Printed per case:
 
 Usage: ``.venv/bin/python bench/bench_dds_timing.py [--controller echo|real|both] [--duration 1.5]
 [--rates 200 500 1000] [--modes thread timer] [--real-modes thread]
-[--step-modes thread callback] [--executors single_threaded events] [--priority none|nice|fifo]
+[--step-modes thread callback] [--executors single_threaded events]
+[--priority none|nice|fifo|param]
 [--repeat N]`` (default: everything once, about 70 s).  ``--executors``: the controller's
 ``executor`` parameter (``events`` = the fast path of :mod:`soft_ilc_ros.nodes.fast_path`; the
 echo controller then spins an EventsExecutor too); ``--priority``: start the driver and the
-real controller under ``nice -n -10`` or ``chrt -f 10`` (run the bench itself under ``chrt`` as
-well for the echo controller).  Every row also shows the load average when the case started.
+real controller under ``nice -n -10`` or ``chrt -f 10`` (every thread of the process; run the
+bench itself under ``chrt`` as well for the echo controller), or (``param``) with their
+``realtime_priority`` parameter at ``PARAM_PRIORITY`` (the loop / fast-path / trial thread at
+SCHED_FIFO, the other Python threads at SCHED_FIFO 1, memory locked, heap frozen:
+:mod:`soft_ilc_ros.realtime`; the echo controller's spinning thread likewise).  Every row also shows the load average when the case started.
 The goals reported at the end: at 500 Hz the latency p99 is at most 1 ms; at 1 kHz the achieved
 rate is within 1 % of the target without overruns; on a shared machine use ``--repeat 5`` and
 read the medians.
@@ -87,11 +91,14 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.experimental import EventsExecutor  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from soft_ilc_ros.driver.core import joint_names  # noqa: E402
+from soft_ilc_ros.realtime import make_realtime  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
 JOINTS = ['qbmove1', 'qbmove2', 'qbmove3']
 #: SCHED_FIFO priority of the driver and controller processes with ``--priority fifo``.
 FIFO_PRIORITY = 10
+#: ``realtime_priority`` of the driver and controller with ``--priority param``.
+PARAM_PRIORITY = 50
 EXECUTORS = ('single_threaded', 'events')
 DRIVER = [sys.executable, '-m', 'soft_ilc_ros.nodes.sim_driver_node']
 
@@ -157,8 +164,9 @@ def set_double(node, service, name, value, timeout=5.0) -> None:
     node.destroy_client(client)
 
 
-def spin_events(ex, stop: threading.Event) -> None:
+def spin_events(ex, stop: threading.Event, priority: int = 0) -> None:
     """Spin an EventsExecutor here (its spin() outside the main thread delivers nothing)."""
+    make_realtime(priority)
     try:
         while not stop.is_set():
             ex.spin_once(timeout_sec=0.1)
@@ -175,6 +183,11 @@ def priority_prefix(priority: str) -> list:
     return []
 
 
+def priority_args(priority: str) -> list:
+    """ROS arguments of the driver / controller processes for ``--priority``."""
+    return ['-p', f'realtime_priority:={PARAM_PRIORITY}'] if priority == 'param' else []
+
+
 def run_case(rate: float, mode: str, duration: float, params: Path, domain: int,
              executor: str = 'single_threaded', priority: str = 'none') -> dict:
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONPATH=str(ROOT))
@@ -184,7 +197,7 @@ def run_case(rate: float, mode: str, duration: float, params: Path, domain: int,
         [*priority_prefix(priority), *DRIVER, '--ros-args', '-r',
          f'__ns:={ns}', '--params-file', str(params),
          '-p', f'rate:={rate:.1f}', '-p', f'loop_mode:={mode}', '-p', 'timing_report_period:=30.0',
-         '--log-level', 'warn'],
+         *priority_args(priority), '--log-level', 'warn'],
         env=env, cwd=str(ROOT), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     ctx = Context()
     rclpy.init(context=ctx, domain_id=domain)
@@ -194,7 +207,8 @@ def run_case(rate: float, mode: str, duration: float, params: Path, domain: int,
     if executor == 'events':
         ex = EventsExecutor(context=ctx)
         ex.add_node(node)
-        spinner = threading.Thread(target=spin_events, args=(ex, stop), daemon=True)
+        spinner = threading.Thread(target=spin_events, daemon=True, args=(
+            ex, stop, PARAM_PRIORITY if priority == 'param' else 0))
     else:
         ex = SingleThreadedExecutor(context=ctx)
         ex.add_node(node)
@@ -274,7 +288,7 @@ def run_real_case(rate: float, mode: str, duration: float, tmp: Path, domain: in
     trial = duration + 1.0                      # the window sits inside the trial
     params = real_params_file(tmp, rate, trial)
     common = ['--ros-args', '-r', f'__ns:={ns}', '--params-file', str(params), '--log-level',
-              'warn']
+              'warn', *priority_args(priority)]
     prefix = priority_prefix(priority)
     driver = subprocess.Popen([*prefix, *DRIVER, *common,
                                '-p', f'rate:={rate:.1f}', '-p', f'loop_mode:={mode}',
@@ -361,7 +375,7 @@ def main(argv=None) -> int:
                     choices=['thread', 'callback'], help='controller step_mode values (real)')
     ap.add_argument('--executors', nargs='+', default=['single_threaded'], choices=EXECUTORS,
                     help="controller 'executor' values (real) / the echo controller's executor")
-    ap.add_argument('--priority', default='none', choices=['none', 'nice', 'fifo'],
+    ap.add_argument('--priority', default='none', choices=['none', 'nice', 'fifo', 'param'],
                     help='start the driver (and the real controller) under nice -n -10 or '
                          f'chrt -f {FIFO_PRIORITY} (needs root / CAP_SYS_NICE)')
     ap.add_argument('--repeat', type=int, default=1,

@@ -67,22 +67,41 @@ def _median_time(fn, repeats):
     return statistics.median(times), min(times), statistics.median(cpu), out
 
 
-def _sampled_stages(model, ref, d, Q, repeats):
-    """Print the time of each stage of the sampled synthesis (3 joints)."""
+def _pipeline_stages(model, ref, d, Q, repeats, T=0.0):
+    """
+    Return the median times (s) of the stages of the sampled synthesis (3 joints).
+
+    The stages of ``synthesize(..., synthesis='sampled')``: r0 + linearisation, the ZOH (servo)
+    model and its sampled cost evaluated in the recursion's chunk layout, the Riccati recursion
+    (chunk maps, chunk ends, sweep, K), the delay law, delta from the stationary gain.
+    """
+    from soft_ilc_ros.ilc import gains_sampled as gs
     from soft_ilc_ros.ilc.gains import _delta_sampled, _prepare, validate_Q
-    from soft_ilc_ros.ilc.gains_sampled import delayed_law, riccati_discrete, zoh_discretize
     Qm = validate_Q(Q)
     prep_t, _, _, (_, lin) = _median_time(lambda: _prepare([model] * 3, ref, d, None), repeats)
     A = np.stack([x[2] for x in lin])
     B = np.stack([x[3] for x in lin])
     h = np.diff(ref.t)[None]
+    Am, Bm = 0.5 * (A[:, :-1] + A[:, 1:]), 0.5 * (B[:, :-1] + B[:, 1:])
+    M, n = Am.shape[:2]
+    lay = gs._layout(M, n)[2]
+    n_gl = 5 if T > 0.0 else len(gs._GL_X)
     zoh_t, _, _, zoh = _median_time(
-        lambda: zoh_discretize(0.5 * (A[:, :-1] + A[:, 1:]), 0.5 * (B[:, :-1] + B[:, 1:]), Qm,
-                               np.full((3, 1), 3.0), h), repeats)
-    ric_t, _, _, (_, K) = _median_time(lambda: riccati_discrete(*zoh), repeats)
-    law_t, _, _, _ = _median_time(lambda: [delayed_law(zoh[0][j], zoh[1][j], K[j], 1)
+        lambda: gs._discretize(Am, Bm, Qm, np.full((3, 1), 3.0), h, T, n_gl, 'bench',
+                               layout=lay), repeats)
+    ric_t, _, _, (Pl, Kl) = _median_time(lambda: gs._riccati_layout(*zoh[1:], n), repeats)
+    P, K = gs._assemble(Pl, Kl, n, 2)
+    K = gs.fold_servo(K) if T > 0.0 else K
+    Ad, Bd = gs.solve_sampled(Am, Bm, Qm, np.full((3, 1), 3.0), h, T)[:2]
+    law_t, _, _, _ = _median_time(lambda: [gs.delayed_law(Ad[j], Bd[j], K[j], 1)
                                            for j in range(3)], repeats)
-    delta_t, _, _, _ = _median_time(lambda: _delta_sampled(ref.t, lin, Qm, 3.0), repeats)
+    delta_t, _, _, _ = _median_time(lambda: _delta_sampled(ref.t, lin, Qm, 3.0, T=T), repeats)
+    return prep_t, zoh_t, ric_t, law_t, delta_t
+
+
+def _sampled_stages(model, ref, d, Q, repeats):
+    """Print the time of each stage of the sampled synthesis (3 joints)."""
+    prep_t, zoh_t, ric_t, law_t, delta_t = _pipeline_stages(model, ref, d, Q, repeats)
     print(f'  stages (median): r0 + linearisation {prep_t * 1e3:.1f} ms, ZOH + sampled cost '
           f'{zoh_t * 1e3:.1f} ms, Riccati recursion {ric_t * 1e3:.1f} ms, delay law '
           f'{law_t * 1e3:.1f} ms, delta (stationary gain, doubling) {delta_t * 1e3:.1f} ms')
@@ -90,20 +109,10 @@ def _sampled_stages(model, ref, d, Q, repeats):
 
 def _servo_stages(model, ref, d, Q, repeats, T=0.01):
     """Print the time of each stage of the sampled synthesis with the servo lag (3 joints)."""
-    from soft_ilc_ros.ilc.gains import _delta_sampled, _prepare, validate_Q
-    from soft_ilc_ros.ilc.gains_sampled import riccati_discrete_n, servo_discretize
-    Qm = validate_Q(Q)
-    _, lin = _prepare([model] * 3, ref, d, None)
-    A = np.stack([x[2] for x in lin])
-    B = np.stack([x[3] for x in lin])
-    h = np.diff(ref.t)[None]
-    zoh_t, _, _, zoh = _median_time(
-        lambda: servo_discretize(0.5 * (A[:, :-1] + A[:, 1:]), 0.5 * (B[:, :-1] + B[:, 1:]), Qm,
-                                 np.full((3, 1), 3.0), h, T), repeats)
-    ric_t, _, _, _ = _median_time(lambda: riccati_discrete_n(*zoh), repeats)
-    delta_t, _, _, _ = _median_time(lambda: _delta_sampled(ref.t, lin, Qm, 3.0, T=T), repeats)
-    print(f'  stages (median): servo-model ZOH + sampled cost {zoh_t * 1e3:.1f} ms, 3-state '
-          f'Riccati recursion {ric_t * 1e3:.1f} ms, delta (3-state stationary gain) '
+    prep_t, zoh_t, ric_t, law_t, delta_t = _pipeline_stages(model, ref, d, Q, repeats, T)
+    print(f'  stages (median): r0 + linearisation {prep_t * 1e3:.1f} ms, servo-model ZOH + '
+          f'sampled cost {zoh_t * 1e3:.1f} ms, 3-state Riccati recursion {ric_t * 1e3:.1f} ms, '
+          f'delay law {law_t * 1e3:.1f} ms, delta (3-state stationary gain) '
           f'{delta_t * 1e3:.1f} ms')
 
 

@@ -118,6 +118,7 @@ class Monitor:
         self.publish = []          # (monotonic time, publisher thread's longest publish s)
         self.gaps = []             # (monotonic time, stamp gap s)
         self.last_stamp = None
+        self.policy = '?'          # the driver's loop scheduling as it reports it
         qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
         self.node.create_subscription(JointState, 'joint_states', self.on_state, qos)
         self.node.create_subscription(String, 'sim_driver/timing', self.on_timing, 10)
@@ -140,6 +141,7 @@ class Monitor:
         with self.lock:
             if 'period_max_ms' in rep:
                 self.reports.append((time.monotonic(), rep['period_max_ms'] * 1e-3))
+            self.policy = f'{rep.get("realtime_policy", "?")} {rep.get("realtime_priority", "")}'
             if 'publish_max_ms' in rep:
                 self.publish.append((time.monotonic(), rep['publish_max_ms'] * 1e-3))
 
@@ -148,6 +150,8 @@ class Monitor:
             if st.name.endswith(': loop'):
                 values = {kv.key: kv.value for kv in st.values}
                 with self.lock:
+                    self.policy = (f'{values.get("realtime_policy", "?")} '
+                                   f'{values.get("realtime_priority", "")}')
                     if 'window_max_period' in values:
                         self.reports.append((time.monotonic(),
                                              float(values['window_max_period'])))
@@ -221,8 +225,9 @@ def stop(proc: subprocess.Popen) -> None:
 
 
 def run(driver: str, mode: str, kills: int, settle: float, domain: int, code_root: Path,
-        tmp: Path, controls: int = 5, verbose: bool = False) -> dict:
-    """One driver in one publication mode: ``kills`` peers SIGKILLed; the figures."""
+        tmp: Path, controls: int = 5, verbose: bool = False, priority: int = 0,
+        prefix: tuple = ()) -> dict:
+    """One driver in one publication mode and ``realtime_priority``: ``kills`` peers killed."""
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), RMW_FASTRTPS_PUBLICATION_MODE=mode,
                PYTHONPATH=str(code_root) + os.pathsep + os.environ.get('PYTHONPATH', ''))
     procs = []
@@ -230,12 +235,15 @@ def run(driver: str, mode: str, kills: int, settle: float, domain: int, code_roo
         rate = 500.0
         cmd = [sys.executable, '-m', 'soft_ilc_ros.nodes.sim_driver_node', '--ros-args',
                '-p', 'joints:=[qbmove1, qbmove2, qbmove3]', '-p', f'rate:={rate}',
-               '-p', 'timing_report_period:=0.25', '-p', 'command_timeout:=60.0']
+               '-p', 'timing_report_period:=0.25', '-p', 'command_timeout:=60.0',
+               '-p', f'realtime_priority:={priority}']
     else:
         rate = 200.0
         link, ready = tmp / f'ttyQB_{mode}', tmp / f'emulator_{mode}.ready'
-        procs.append(start([sys.executable, '-m', 'soft_ilc_ros.qbmove.emulator', '--ids', '1',
-                            '2', '3', '--robot', 'exp2_3dof', '--min-step', '0.002', '--link',
+        # the emulator stands for the devices' own CPUs: as real time as the driver
+        fifo = ['chrt', '-f', str(priority)] if priority else []
+        procs.append(start([*fifo, sys.executable, '-m', 'soft_ilc_ros.qbmove.emulator',
+                            '--ids', '1', '2', '3', '--robot', 'exp2_3dof', '--min-step', '0.002', '--link',
                             str(link), '--ready-file', str(ready)], env, tmp / 'emulator.log',
                            raised=True))       # the emulator stands for hardware
         end = time.monotonic() + 30.0
@@ -244,7 +252,7 @@ def run(driver: str, mode: str, kills: int, settle: float, domain: int, code_roo
         cmd = [sys.executable, '-m', 'soft_ilc_ros.nodes.qbmove_driver_node', '--ros-args',
                '-p', f'serial_port:={link}', '-p', 'device_ids:=[1, 2, 3]',
                '-p', 'autostart:=true', '-p', f'rate:={rate}', '-p', 'timeout:=0.02',
-               '-p', 'command_timeout:=0.0']
+               '-p', 'command_timeout:=0.0', '-p', f'realtime_priority:={priority}']
     # the peers: a plain Jazzy process (the rmw's LOCALHOST transports, shared memory included)
     peer_env = {k: v for k, v in env.items() if k not in ('FASTRTPS_DEFAULT_PROFILES_FILE',
                                                           'FASTDDS_BUILTIN_TRANSPORTS')}
@@ -252,7 +260,7 @@ def run(driver: str, mode: str, kills: int, settle: float, domain: int, code_roo
     per_kill, publish, windows = [], [], []
     try:
         log = tmp / f'{driver}_{mode}.log'
-        procs.append(start(cmd, env, log))
+        procs.append(start([*prefix, *cmd], env, log))
         end = time.monotonic() + 60.0
         while time.monotonic() < end and not monitor.worst(0.0, time.monotonic())[1] > 0:
             if procs[-1].poll() is not None:
@@ -299,6 +307,7 @@ def run(driver: str, mode: str, kills: int, settle: float, domain: int, code_roo
     gap = max((g for _, g, _ in per_kill), default=float('nan'))
     p99 = float(np.percentile(windows, 99)) if windows else float('nan')
     return {'driver': driver, 'mode': mode, 'rate': rate, 'kills': len(per_kill),
+            'priority': priority, 'policy': monitor.policy.strip(),
             'p99_periods': p99 / period, 'windows': len(windows),
             'publish_ms': max(publish, default=float('nan')) * 1e3,
             'publish_333': sum(1 for x in publish if x >= 0.3),
@@ -311,16 +320,61 @@ def run(driver: str, mode: str, kills: int, settle: float, domain: int, code_roo
             'per_kill_ms': sorted(round(w * 1e3, 1) for w, _, _ in per_kill)}
 
 
+def kernel_threads() -> list[int]:
+    """Pids of the unbound kworkers (the tty flip buffers' work) and the ksoftirqd threads."""
+    out = []
+    for pid in os.listdir('/proc'):
+        try:
+            comm = Path(f'/proc/{pid}/comm').read_text().strip()
+        except (OSError, ValueError):
+            continue
+        if comm.startswith(('kworker/u', 'ksoftirqd/')):
+            out.append(int(pid))
+    return out
+
+
+def raise_kernel_threads(priority: int) -> list[int]:
+    """SCHED_FIFO ``priority`` for :func:`kernel_threads` (those at normal scheduling)."""
+    done = []
+    for pid in kernel_threads():
+        try:
+            if os.sched_getscheduler(pid) == os.SCHED_OTHER:
+                os.sched_setscheduler(pid, os.SCHED_FIFO, os.sched_param(priority))
+                done.append(pid)
+        except OSError:
+            continue
+    return done
+
+
+def restore_kernel_threads(pids) -> None:
+    """Back to SCHED_OTHER (threads that ended meanwhile are skipped)."""
+    for pid in pids:
+        try:
+            os.sched_setscheduler(pid, os.SCHED_OTHER, os.sched_param(0))
+        except OSError:
+            continue
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--drivers', nargs='+', default=['sim', 'qbmove'], choices=['sim', 'qbmove'])
     ap.add_argument('--modes', nargs='+', default=['SYNCHRONOUS'],
                     choices=['ASYNCHRONOUS', 'SYNCHRONOUS'])
     ap.add_argument('--kills', type=int, default=20)
+    ap.add_argument('--priorities', type=int, nargs='+', default=[0, 50],
+                    help='realtime_priority of the drivers (0 = normal scheduling; the emulator '
+                         'runs under chrt -f with the same priority)')
     ap.add_argument('--settle', type=float, default=1.5, help='s after each kill')
     ap.add_argument('--controls', type=int, default=5,
                     help='windows without a peer measured first (the load alone)')
     ap.add_argument('--verbose', action='store_true', help='one line per kill')
+    ap.add_argument('--driver-prefix', default='',
+                    help="command prefix of the driver process, e.g. 'chrt -f 40' (every thread "
+                         'of the process at that priority; for comparisons)')
+    ap.add_argument('--kernel-threads-fifo', type=int, default=0, metavar='N',
+                    help='for the run, SCHED_FIFO N for the unbound kworkers (which carry a '
+                         "pty's or a USB serial adapter's data to the reader) and ksoftirqd "
+                         '(loopback packets under load), restored afterwards; 0 = leave them')
     ap.add_argument('--code-root', type=Path, default=ROOT)
     ap.add_argument('--domain', type=int,
                     default=int(os.environ.get('ROS_DOMAIN_ID', '0') or 0) or 42)
@@ -331,31 +385,44 @@ def main(argv=None) -> int:
     if args.nice > 0 and raise_priority(args.nice):
         RAISED[0] = args.nice
     results = []
-    with tempfile.TemporaryDirectory() as tmp:
-        for driver in args.drivers:
-            for mode in args.modes:
-                rep = run(driver, mode, args.kills, args.settle, args.domain,
-                          args.code_root.resolve(), Path(tmp), args.controls, args.verbose)
-                results.append(rep)
-                print(f'  done: {driver} {mode}', file=sys.stderr, flush=True)
+    raised = raise_kernel_threads(args.kernel_threads_fifo) if args.kernel_threads_fifo else []
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            for driver in args.drivers:
+                for mode in args.modes:
+                    for prio in args.priorities:
+                        rep = run(driver, mode, args.kills, args.settle, args.domain,
+                                  args.code_root.resolve(), Path(tmp), args.controls,
+                                  args.verbose, prio, tuple(args.driver_prefix.split()))
+                        results.append(rep)
+                        print(f'  done: {driver} {mode} priority {prio} (load average '
+                              f'{os.getloadavg()[0]:.1f})', file=sys.stderr, flush=True)
+    finally:
+        restore_kernel_threads(raised)
+    kernel = (f'{len(raised)} kernel threads (unbound kworkers, ksoftirqd) at SCHED_FIFO '
+              f'{args.kernel_threads_fifo}' if raised else 'kernel threads as they are')
     print(f'\npeers with a RELIABLE joint_states subscription SIGKILLed, {os.cpu_count()} CPUs, '
-          f'load average {os.getloadavg()[0]:.1f} at the end')
-    print(f'{"driver":8s}{"publication":>14s}{"rate":>6s}{"kills":>6s}{"recv":>5s}'
+          f'load average {os.getloadavg()[0]:.1f} at the end; {kernel}')
+    print(f'{"driver":8s}{"publication":>14s}{"prio":>5s}{"rate":>6s}{"kills":>6s}{"recv":>5s}'
           f'{"worst":>9s}{"worst":>9s}{"p99":>8s}{"> 2 T":>6s}{"stamp gap":>10s}'
           f'{"publish":>9s}{">0.3s":>6s}{"no peer":>9s}')
-    print(f'{"":8s}{"mode":>14s}{"Hz":>6s}{"":>6s}{"":>5s}{"ms":>9s}{"periods":>9s}'
+    print(f'{"":8s}{"mode":>14s}{"":>5s}{"Hz":>6s}{"":>6s}{"":>5s}{"ms":>9s}{"periods":>9s}'
           f'{"periods":>8s}{"":>6s}{"ms":>10s}{"max ms":>9s}{"":>6s}{"ms":>9s}')
     ok = True
     for r in results:
-        print(f'{r["driver"]:8s}{r["mode"]:>14s}{r["rate"]:6.0f}{r["kills"]:6d}{r["received"]:5d}'
+        print(f'{r["driver"]:8s}{r["mode"]:>14s}{r["priority"]:5d}{r["rate"]:6.0f}'
+              f'{r["kills"]:6d}{r["received"]:5d}'
               f'{r["worst_ms"]:9.1f}{r["worst_periods"]:9.2f}{r["p99_periods"]:8.2f}'
               f'{r["over_2"]:6d}{r["gap_ms"]:10.1f}{r["publish_ms"]:9.1f}{r["publish_333"]:6d}'
               f'{r["control_ms"]:9.1f}')
+        print(f'{"":8s}loop thread as reported: {r["policy"]}')
         print(f'{"":8s}worst period per kill (ms, sorted): {r["per_kill_ms"]}')
         print(f'{"":8s}longest publish since the driver started: '
               f'{r["publish_overall_ms"]:.1f} ms')
-        ok = ok and r['over_2'] == 0 and r['worst_periods'] <= 2.0
-    print('goal (no loop period > 2 periods over the kills): ' + ('met' if ok else 'NOT met'))
+        if r['priority']:
+            ok = ok and r['over_2'] == 0 and r['worst_periods'] <= 2.0
+    print('goal (no loop period > 2 periods over the kills, with realtime_priority): '
+          + ('met' if ok else 'NOT met'))
     return 0
 
 

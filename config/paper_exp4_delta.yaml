@@ -47,8 +47,10 @@
     rate: 200.0
     command_timeout: 0.5
     robot:
+      # the preset's lab imperfections: 12-bit shaft and motor encoders (2 pi / 4096 rad per
+      # count), 10 ms motor servo lag, 8 rad/s motor speed, 1.5 A motor current limit
+      # (soft_ilc_ros/sim/delta_task.py)
       preset: qbdelta_exp4
       backend: mujoco
-      quantization: 0.00019174759848570515
       servo_time_constant: 0.01
       servo_velocity_limit: 8.0

@@ -31,12 +31,15 @@ Shared test configuration.
 
 Every test process talks DDS on loopback only and in its own domain, so parallel runs on one
 machine never see each other.  ``ros_domain`` hands each ROS test a fresh domain id as well.
+``qbmove_emulator`` (a process) and ``pty_emulator`` (in the test process) serve the firmware
+emulator on a pty behind ``tmp_path / 'ttyQB0'``.
 """
 import itertools
 import os
 from pathlib import Path
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -88,3 +91,56 @@ def small_tmpfs(tmp_path):
                     'SOFT_ILC_ALLOW_NO_TMPFS=1 to skip this test explicitly')
     yield mnt
     subprocess.run(['umount', '-l', str(mnt)], check=False)
+
+
+def _wait_for(pred, timeout, period=0.05):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if pred():
+            return True
+        time.sleep(period)
+    return bool(pred())
+
+
+@pytest.fixture
+def qbmove_emulator(procs, tmp_path):
+    """
+    Start ``qbmove_emulator`` as its own process on a pty; return (process, link) once it serves.
+
+    Uses the test module's ``procs(name, cmd, preexec_fn)`` fixture (log ``emulator.log``, stopped
+    with the other processes) and a raised priority (it stands for hardware); the emulator links
+    its pty to ``tmp_path / 'ttyQB0'`` and writes ``emulator.ready`` when it serves.
+    """
+    from soft_ilc_ros.processes import node_command, raise_priority_preexec
+
+    def start(ids, robot, q0=None, extra=(), min_step=0.002):
+        link, ready = tmp_path / 'ttyQB0', tmp_path / 'emulator.ready'
+        initial = ['--q0', *map(repr, q0)] if q0 is not None else []
+        proc = procs('emulator', node_command('qbmove_emulator', 'soft_ilc_ros.qbmove.emulator')
+                     + ['--ids', *map(str, ids), '--robot', robot, *initial, '--min-step',
+                        str(min_step), '--link', str(link), '--ready-file', str(ready), *extra],
+                     preexec_fn=raise_priority_preexec())
+        assert _wait_for(ready.exists, 30.0), (tmp_path / 'emulator.log').read_text()
+        return proc, link
+    return start
+
+
+@pytest.fixture
+def pty_emulator(tmp_path):
+    """
+    Serve a :class:`QbmoveEmulator` in this process on a pty; ``start(ids, plant)``.
+
+    Returns (emulator, link) with the link ``str(tmp_path / 'ttyQB0')``; the servers stop at
+    teardown (after the fixtures that use them).
+    """
+    from soft_ilc_ros.qbmove.emulator import QbmoveEmulator, serve_pty
+    servers = []
+
+    def start(ids, plant):
+        emu = QbmoveEmulator(ids=ids, plant=plant)
+        link = str(tmp_path / 'ttyQB0')
+        servers.append(serve_pty(emu, link))
+        return emu, link
+    yield start
+    for s in servers:
+        s.stop()

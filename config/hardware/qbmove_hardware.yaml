@@ -15,6 +15,9 @@
     rate: 200.0
     command_timeout: 0.5
     autostart: true
+    # SCHED_FIFO 50 for the bus loop (as ros2_control's thread_priority), the process's other
+    # threads at 1, memory locked; where not permitted: a warning and normal scheduling
+    realtime_priority: 50
 /**/controller:
   ros__parameters:
     joints: [qbmove1, qbmove2, qbmove3]
@@ -27,6 +30,7 @@
     homing_time: 3.0
     settle_time: 1.0
     abort_error: 0.3
+    realtime_priority: 50          # the trial thread's stepping (see the driver's)
 /**/controller_j1:
   ros__parameters:
     joints: [qbmove1]

@@ -113,12 +113,13 @@ import numpy as np
 
 from soft_ilc_ros.errors import ConfigError, StateError
 from soft_ilc_ros.model.spring import QbmoveSpring
-from soft_ilc_ros.params.schema import check_value, ParamSpec
+from soft_ilc_ros.params.schema import check_value, ParamSpec, realtime_priority_spec
 from soft_ilc_ros.qbmove.bus import DeviceCounters, QbmoveBus
 from soft_ilc_ros.qbmove.device import QbmoveDevice
 from soft_ilc_ros.qbmove.errors import QbmoveConnectionError, QbmoveError
 from soft_ilc_ros.qbmove.links import open_transport
 from soft_ilc_ros.qbmove.units import ma_to_a
+from soft_ilc_ros.realtime import make_realtime, RealtimeResult
 
 from .core import CommandOutcome, default_device_name, DriverCore, hold_position, joint_names
 
@@ -143,6 +144,14 @@ MAX_LATE_PERIODS = 5
 ACTIVATION_CHECK_PERIOD = 0.25
 #: Prefix of the diagnostics status names when the caller gives none.
 DEFAULT_DIAG_PREFIX = 'qbmove_driver'
+
+#: SCHED_FIFO priority of the bus loop by default: 0 (normal scheduling; opt-in, e.g. 50 as
+#: ros2_control's ``thread_priority`` in config/hardware/qbmove_hardware.yaml).  A granted
+#: priority makes the whole process real time (the loop at N, every other thread at 1: see
+#: soft_ilc_ros.realtime); several such processes on a shared machine reached the kernel's
+#: real-time throttling (95 % of a CPU), which stopped every real-time thread for ~50 ms each
+#: second -- a default for a robot PC, not for a test or development machine.
+DEFAULT_REALTIME_PRIORITY = 0
 
 #: Parameters of the qbmove_driver node; :class:`QbmoveDriverSettings` validates with them.
 QBMOVE_DRIVER_SCHEMA: tuple[ParamSpec, ...] = (
@@ -189,6 +198,7 @@ QBMOVE_DRIVER_SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec('recovery_interval_max', 'double', 2.0,
               'Largest retry delay (s) of the recovery backoff (>= recovery_interval)',
               min=0.01, max=600.0),
+    realtime_priority_spec(DEFAULT_REALTIME_PRIORITY, 'bus loop thread'),
 )
 _SPECS = {spec.name: spec for spec in QBMOVE_DRIVER_SCHEMA}
 
@@ -222,6 +232,7 @@ class QbmoveDriverSettings:
     lost_after: int = 20
     recovery_interval: float = 0.2
     recovery_interval_max: float = 2.0
+    realtime_priority: int = DEFAULT_REALTIME_PRIORITY
 
     def __post_init__(self):
         set_ = object.__setattr__
@@ -369,6 +380,8 @@ class QbmoveHardware:
         self._cmd_lock = threading.Lock()      # core + hold state (command callback vs loop)
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
+        #: what ``realtime_priority`` obtained for the loop thread (set by the thread itself)
+        self.realtime: RealtimeResult | None = None
         self._publish: Callable[[Sample], None] | None = None
         n = len(settings.device_ids)
         self._hold = np.ones(n, dtype=bool)    # hold present motor refs until a new command
@@ -566,6 +579,9 @@ class QbmoveHardware:
 
     # ------------------------------------------------------------------ loop
     def _run(self) -> None:
+        self.realtime = rt = make_realtime(self.settings.realtime_priority)
+        if rt.requested:
+            (self.log.info if rt.ok else self.log.warning)(rt.text())
         period = 1.0 / self.settings.rate
         deadline = self.clock()
         t_prev = None
@@ -858,7 +874,8 @@ class QbmoveHardware:
             'max_period': f'{stats["max_period"]:.6f}',
             'window_max_period': f'{stats["window_max_period"]:.6f}',
             'port_ok': str(self.bus is not None), 'port_losses': str(self.port_losses),
-            'port_reopens': str(self.port_reopens), 'active': str(self.active)})]
+            'port_reopens': str(self.port_reopens), 'active': str(self.active),
+            **self._realtime_values()})]
         for h in self.health:
             c = self.counters(h.device_id)
             if h.state == LOST:
@@ -878,6 +895,13 @@ class QbmoveHardware:
             out.append(DiagStatus(f'{prefix}: {h.name}', lvl, msg,
                                   f'qbmove ID {h.device_id} on {s.port_name}', values))
         return out
+
+    def _realtime_values(self) -> dict:
+        """``realtime_*`` values of the loop status (what the loop thread obtained)."""
+        rt = self.realtime
+        if rt is None:
+            return {'realtime_requested': str(self.settings.realtime_priority)}
+        return {k: str(v) for k, v in rt.as_dict().items()}
 
     def info(self) -> dict:
         """Devices' identity, firmware info, resolutions, limits and d_max (for ~/get_info)."""

@@ -38,14 +38,22 @@ stiffness and records the joint states (:mod:`soft_ilc_ros.cli_ros`).  Here the 
 
 (a Cartesian path of the end-effector becomes ``q_h`` through the inverse kinematics:
 :func:`planar_ik` for a 2-link serial chain, :func:`soft_ilc_ros.model.delta.inverse_kinematics`
-for the qbdelta).  The hand acts through the robot's per-joint parallel-spring term
-``k_par (q - q_rest)`` (both backends integrate it inside their step): two linear springs in
-parallel are one, ``k = k_par + k_h``, ``q_rest = (k_par q_par + k_h q_h') / k`` with the hand's
-damping folded into ``q_h' = q_h + b_h / k_h (qd_h - qd)``, refreshed every integration step (so
-the robot's own parallel spring, e.g. the 3-dof setup's, is kept).  The motors meanwhile hold
+for the qbdelta, whose Exp. 4 hand path through the obstacles is
+:meth:`soft_ilc_ros.sim.delta_task.Exp4Task.hand_path`).  The hand acts through the robot's
+per-joint parallel-spring term ``k_par (q - q_rest)`` (both backends integrate it inside their
+step): two linear springs in parallel are one, ``k = k_par + k_h``,
+``q_rest = (k_par q_par + k_h q_h') / k`` with the hand's damping folded into
+``q_h' = q_h + b_h / k_h (qd_h - qd)``, refreshed every integration step (so the robot's own
+parallel spring, e.g. the 3-dof setup's, is kept).  The motors meanwhile hold
 (``hold``: ``r`` fixed where the motors are, ``d = d_min``) or follow the shaft (``follow``:
 ``r = q`` measured, the motors move with the hand), exactly what ``soft-ilc teach`` commands over
 ROS.  The measured (quantized, noisy) joint positions are recorded at ``rate``.
+
+On the qbdelta the joints travel ~0.4 rad through the Exp. 4 obstacles: in ``hold`` the qbmove
+springs (stiffening exponentially with the deflection, (25)) resist that much and a 20 N m/rad
+hand lags by up to 0.39 rad into O2, so teach it in ``follow`` with a stiffer hand (100 N m/rad,
+1.5 N m s/rad: the tool then stays within 1 mm of the hand's path, gravity sagging it only by
+``G(q) / k_h``).
 """
 from __future__ import annotations
 
@@ -161,7 +169,7 @@ class ScriptedHand:
 
 def teach_in_simulation(sim, hand: ScriptedHand, mode: str = 'hold', d_min: float = 0.0,
                         rate: float = 200.0, after: float = 0.5,
-                        make_robot: Callable | None = None):
+                        make_robot: Callable | None = None, stats: dict | None = None):
     """
     Record a demonstration on the simulated robot of ``sim`` moved by ``hand``.
 
@@ -181,6 +189,11 @@ def teach_in_simulation(sim, hand: ScriptedHand, mode: str = 'hold', d_min: floa
         Recording time after the end of the hand's path (s).
     make_robot : callable, optional
         ``make_robot(robot_config) -> robot`` (default: the offline runner's).
+    stats : dict, optional
+        Filled with what the demonstration touched, over the recorded samples:
+        ``peak_contact_force`` (N, obstacle normal force) and, for a robot with named obstacles
+        (the MuJoCo qbdelta scene), ``peak_force_by_obstacle`` (name -> N).  A demonstration
+        through obstacles should touch none of them.
 
     Returns
     -------
@@ -214,6 +227,8 @@ def teach_in_simulation(sim, hand: ScriptedHand, mode: str = 'hold', d_min: floa
     n_samples = int(math.ceil((hand.duration + after) * rate)) + 1
     rec = DemonstrationRecorder(J)
     t0 = robot.time
+    by_obstacle = getattr(robot, 'obstacle_forces', None)
+    peak, peaks = 0.0, ({} if by_obstacle is None else dict.fromkeys(by_obstacle(), 0.0))
     for m in range(n_samples):
         if m:
             for _ in range(per_sample):
@@ -224,6 +239,14 @@ def teach_in_simulation(sim, hand: ScriptedHand, mode: str = 'hold', d_min: floa
                 robot.advance(h)
         meas = robot.measure()
         rec.add(meas.time - t0, meas.q)
+        peak = max(peak, float(meas.contact_force))
+        if by_obstacle is not None:
+            for name, f in by_obstacle().items():
+                peaks[name] = max(peaks[name], float(f))
         if mode == 'follow':
             robot.set_command(np.asarray(meas.q, float), d)
+    if stats is not None:
+        stats['peak_contact_force'] = peak
+        if by_obstacle is not None:
+            stats['peak_force_by_obstacle'] = peaks
     return rec.arrays()

@@ -702,15 +702,8 @@ def _sampled_riccati(reference, lin, Q, R, T: float = 0.0):
         raise ConfigError('synthesis sampled: the trial grid needs >= 2 strictly increasing '
                           'samples')
     Am, Bm = 0.5 * (A[:, :-1] + A[:, 1:]), 0.5 * (B[:, :-1] + B[:, 1:])
-    if T > 0.0:
-        Ad3, Bd3, Qd, Nd, Rd = gains_sampled.servo_discretize(Am, Bm, Q, R[:, None], h[None, :], T)
-        P, K = gains_sampled.riccati_discrete_n(Ad3, Bd3, Qd, Nd, Rd)
-        Ad = Ad3[..., :2, :2]                                  # Phi(h)
-        Bd = Bd3[..., :2] + Ad3[..., :2, 2]                     # Gam(h) = (Gam - Lam) + Lam
-        return Ad, Bd, P[..., :2, :2], gains_sampled.fold_servo(K)
-    Ad, Bd, Qd, Nd, Rd = gains_sampled.zoh_discretize(Am, Bm, Q, R[:, None], h[None, :])
-    P, K = gains_sampled.riccati_discrete(Ad, Bd, Qd, Nd, Rd)
-    return Ad, Bd, P, K
+    # ZOH (servo) model and recursion in one pass (riccati_discrete(_n) of zoh/servo_discretize)
+    return gains_sampled.solve_sampled(Am, Bm, Q, R[:, None], h[None, :], T)
 
 
 def _solve_sampled(reference, models, d, lin, Q, R, epsilon, L, T=0.0) -> list[JointGains]:

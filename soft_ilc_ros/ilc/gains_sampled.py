@@ -99,20 +99,32 @@ uses the folded stationary gain of the servo model.  :func:`servo_loop_spectral_
 frozen loop of the servo model under ``K_on``.
 
 Numerics.  ``exp(A s)`` of (15) (``A = [[0, 1], [a21, a22]]``, ``B = [0, b]``) in closed form
-and the cost integrals by 3-point Gauss-Legendre (relative error ~(2 |lambda| h)^6 / 10^6), on
-all samples and joints as arrays.  The recursion composes the stage maps exactly, chunk by chunk
-with array operations (:func:`_chunked_recursion`); 3 joints x 20 s x 1 kHz take a few tens of
-ms (bench/bench_gains.py).  The servo model (3 states) uses the same composition with batched
-3 x 3 products (:func:`riccati_discrete_n`), about 4x slower.
+(:func:`_phi`: ``sin(y)/y``, ``cos(y) - 1`` and their hyperbolic forms as the series in
+``x2 = (mu^2 + a21) s^2`` they are, summed to rounding for ``|x2| <= 0.1``) and the cost integrals
+by Gauss-Legendre, 3 points (relative error ~(2 |lambda| h)^6 / 10^6) and 5 for the servo model;
+the nodes other than ``h/2`` and the offsets ``h|x|/2`` follow from the group property
+``Phi(a + d) = Phi(a) Phi(d)`` (:func:`_phi_gl`).  All samples and joints are evaluated as arrays,
+in blocks that stay in the cache, element by element (a value never depends on the other
+samples, joints or the blocking).  The recursion (:func:`_riccati_layout`) composes the stage maps
+exactly inside chunks of ~sqrt(N)/4 stages, all chunks at once, one array operation per matrix
+entry; the P at the chunk ends follows from the chunk maps, composed in groups of ~L^(1/3) and
+recursively (:func:`_chunk_ends`); the recursion then runs inside all chunks at once
+(:func:`_sweep`).  The synthesis evaluates the model directly in that chunk layout
+(:func:`solve_sampled`).  Checked against the plain sequential recursion and the dense Van Loan
+exponential (test/unit/test_gains_sampled_recursion.py); 3 joints x 20 s x 1 kHz take a few tens
+of ms with or without the servo model (bench/bench_gains.py).
 """
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
 from soft_ilc_ros.errors import ConfigError
 
 __all__ = ['zoh_discretize', 'riccati_discrete', 'stationary_gain', 'delayed_law',
-           'delayed_loop_matrix', 'loop_spectral_radius', 'validate_delay', 'MAX_LOOP_DELAY',
+           'solve_sampled', 'delayed_loop_matrix', 'loop_spectral_radius', 'validate_delay',
+           'MAX_LOOP_DELAY',
            'servo_discretize', 'riccati_discrete_n', 'stationary_gain_n', 'fold_servo',
            'servo_loop_spectral_radius', 'validate_servo_time_constant']
 
@@ -150,30 +162,251 @@ def _phi(a21, a22, s):
     """
     Return ``exp(A s)`` and ``int_0^s exp(A t) dt [0, 1]^T`` for ``A = [[0, 1], [a21, a22]]``.
 
-    The entries ``p11, p12, p21, p22, g1, g2`` (arrays broadcast from the inputs).
+    The entries ``p11, p12, p21, p22, g1, g2`` (arrays broadcast from the inputs).  With
+    ``mu = a22 / 2``, ``x2 = (mu^2 + a21) s^2`` and ``y = sqrt|x2|``,
+    ``exp(A s) = exp(mu s) [(1 + cm1) I + s shc (A - mu I)]`` where ``shc = sinh(y) / y`` or
+    ``sin(y) / y`` and ``cm1 = cosh(y) - 1`` or ``cos(y) - 1`` (sign of x2).  Both are entire in
+    x2, ``shc = sum x2^j / (2j+1)!``, ``cm1 = sum_(j>0) x2^j / (2j)!``: summed to rounding where
+    ``|x2| <= 0.1`` (the usual case, ``|x2| ~ (omega s)^2``), from the trigonometric forms
+    elsewhere (element by element, so a value never depends on the other elements).
     """
     mu = 0.5 * a22                              # trace / 2
     x2 = (mu * mu + a21) * s * s                # (discriminant) s^2, sign decides cosh / cos
-    y = np.sqrt(np.abs(x2))
-    ys = np.where(y < 1e-4, 1.0, y)
-    pos = x2 >= 0.0
-    if not pos.any():                           # under-damped everywhere (the usual case)
-        shc = np.sin(ys) / ys
-        cm1 = -2.0 * np.sin(0.5 * y) ** 2       # cos - 1
-    elif pos.all():
-        shc = np.sinh(ys) / ys
-        cm1 = 2.0 * np.sinh(0.5 * y) ** 2       # cosh - 1
+    small = np.abs(x2) <= _SERIES_X2
+    if small.all():
+        shc, cm1 = _shc_cm1_series(x2)
     else:
+        y = np.sqrt(np.abs(x2))
+        ys = np.where(y < 1e-4, 1.0, y)
+        pos = x2 >= 0.0
         shc = np.where(pos, np.sinh(ys), np.sin(ys)) / ys
         cm1 = np.where(pos, 2.0 * np.sinh(0.5 * y) ** 2, -2.0 * np.sin(0.5 * y) ** 2)
-    shc = np.where(y < 1e-4, 1.0 + x2 / 6.0, shc)
+        if small.any():
+            s_shc, s_cm1 = _shc_cm1_series(x2)
+            shc, cm1 = np.where(small, s_shc, shc), np.where(small, s_cm1, cm1)
     f = s * shc
-    ex = np.exp(mu * s)
+    em1 = np.expm1(mu * s)
+    ex = 1.0 + em1
     mf = mu * f
     p12 = ex * f
     # int_0^s p12 = (p22 - 1 - a22 p12) / a21, written without the O(1) cancellation
-    g1 = (ex * (cm1 - mf) + np.expm1(mu * s)) / a21
+    g1 = (ex * (cm1 - mf) + em1) / a21
     return ex * (1.0 + cm1 - mf), p12, a21 * p12, ex * (1.0 + cm1 + mf), g1, p12
+
+
+#: |x2| up to which :func:`_phi` sums the series (6 terms after the first: error < 1e-19)
+_SERIES_X2 = 0.1
+_SERIES_TERMS = 6
+
+
+def _shc_cm1_series(x2):
+    """Return ``sum_j x2^j / (2j+1)!`` and ``sum_(j>0) x2^j / (2j)!`` (Horner, |x2| <= 0.1)."""
+    J = _SERIES_TERMS
+    shc = 1.0 / math.factorial(2 * J + 1)
+    cm1 = 1.0 / math.factorial(2 * J + 2)
+    for j in range(J - 1, -1, -1):
+        shc = shc * x2 + 1.0 / math.factorial(2 * j + 1)
+        cm1 = cm1 * x2 + 1.0 / math.factorial(2 * j + 2)
+    return shc, cm1 * x2
+
+
+def _phi_gl(a21, a22, h, xs):
+    """
+    Return :func:`_phi` at ``s = h`` and at the nodes ``s = h (1 + x) / 2`` of a symmetric rule.
+
+    Closed forms only at ``h / 2`` and at the offsets ``h |x| / 2``; the rest by the group
+    property ``Phi(a + d) = Phi(a) Phi(d)``, ``Gam(a + d) = Gam(a) + Phi(a) Gam(d)`` with
+    ``Phi(-d) = Phi(d)^-1``, ``Gam(-d) = -Phi(-d) Gam(d)``.  Returns ``(at_h, [at_node, ...])``,
+    each the 6 entries of :func:`_phi`.  Coarse steps (``|lambda| h > 2`` for an eigenvalue of
+    A, where ``Phi(-d)`` would mix growing and decaying modes) take the closed form at every
+    node (element by element).
+    """
+    half = _phi(a21, a22, 0.5 * h)
+
+    def compose(a, d):
+        e11, e12, e21, e22, eg1, eg2 = a
+        d11, d12, d21, d22, dg1, dg2 = d
+        return (e11 * d11 + e12 * d21, e11 * d12 + e12 * d22, e21 * d11 + e22 * d21,
+                e21 * d12 + e22 * d22, eg1 + e11 * dg1 + e12 * dg2, eg2 + e21 * dg1 + e22 * dg2)
+
+    offsets = {}
+    nodes = []
+    for x in xs:
+        if x == 0.0:
+            nodes.append(half)
+            continue
+        if abs(x) not in offsets:
+            d11, d12, d21, d22, g1, g2 = d = _phi(a21, a22, 0.5 * h * abs(x))
+            det = d11 * d22 - d12 * d21
+            i11, i12, i21, i22 = d22 / det, -d12 / det, -d21 / det, d11 / det    # Phi(-d)
+            offsets[abs(x)] = (d, (i11, i12, i21, i22, -(i11 * g1 + i12 * g2),
+                                   -(i21 * g1 + i22 * g2)))
+        nodes.append(compose(half, offsets[abs(x)][0 if x > 0 else 1]))
+    at_h = compose(half, half)
+    coarse = np.maximum(np.abs(a22), np.sqrt(np.abs(a21))) * h > 2.0
+    if coarse.any():
+        def pick(direct, grouped):
+            return tuple(np.where(coarse, u, v) for u, v in zip(direct, grouped))
+        at_h = pick(_phi(a21, a22, h), at_h)
+        nodes = [pick(_phi(a21, a22, 0.5 * h * (1.0 + x)), nd) for x, nd in zip(xs, nodes)]
+    return at_h, nodes
+
+
+#: samples per block of the discretisation (arrays that stay in the cache)
+_BLOCK = 16384
+
+
+def _discretize(A, B, Q, R, h, T, n_gl, name, layout=None):
+    """
+    Return the entries of the ZOH model and cost (T = 0) or of the servo-lag model (T > 0).
+
+    Checks the structure of (15), then evaluates :func:`_zoh_block` / :func:`_servo_block` on
+    blocks of ``_BLOCK`` samples (element by element: the blocks do not change any value).
+    Returns ``(shape, Ad, Bd, Qd, Nd, Rd)`` with the matrices as nested lists of arrays of
+    ``shape`` (``Ad``, ``Qd`` k x k, ``Bd``, ``Nd`` k).  ``layout`` (optional) maps every input
+    array of ``A.shape[:-2]`` to another arrangement of its samples (:func:`_layout`); the
+    entries are then returned in it.
+    """
+    A = np.asarray(A, dtype=float)
+    B = np.asarray(B, dtype=float)
+    if A.shape[-2:] != (2, 2) or B.shape[-1:] != (2,) or A.shape[:-2] != B.shape[:-1]:
+        raise ValueError(f'{name}: shapes A {A.shape}, B {B.shape} do not match '
+                         f'(..., 2, 2), (..., 2)')
+    if (np.any(A[..., 0, 0] != 0.0) or np.any(A[..., 0, 1] != 1.0) or np.any(B[..., 0] != 0.0)
+            or not np.all(A[..., 1, 0] < 0.0)):
+        raise ValueError(f'{name}: A must be [[0, 1], [a21 < 0, a22]] and B [0, b] (15)')
+    shape = A.shape[:-2]
+    h = np.broadcast_to(np.asarray(h, dtype=float), shape)
+    R = np.broadcast_to(np.asarray(R, dtype=float), shape)
+    if not np.all(h > 0):
+        raise ValueError(f'{name}: hold intervals must be > 0')
+    ins = (A[..., 1, 0], A[..., 1, 1], B[..., 1], h, R)
+    if layout is not None:
+        fills = (-1.0, 0.0, 0.0, float(h.flat[0]) if h.size else 1.0, 1.0)   # valid stages
+        ins = [layout(x, fill) for x, fill in zip(ins, fills)]
+        shape = ins[0].shape
+    flat = [np.ascontiguousarray(x).reshape(-1) for x in ins]
+    q = (float(Q[0, 0]), float(Q[0, 1]), float(Q[1, 1]))
+    xg, wg = np.polynomial.legendre.leggauss(int(n_gl))
+    if T > 0.0:
+        c = 1.0 / T
+        a21, a22 = flat[0], flat[1]
+        det = c * (a22 + c) - a21               # det(A + I/T) > 0 unless -1/T is a pole of (15)
+        if not np.all(np.abs(det) > 1e-9 * (c * c - a21)):
+            raise ConfigError('servo_time_constant: -1/T is (nearly) a pole of the joint model '
+                              '(15); the servo-lag synthesis needs a different time constant')
+
+        def block(a21, a22, b, h, R):
+            return _servo_block(a21, a22, b, h, R, q, c, xg, wg)
+    else:
+        def block(a21, a22, b, h, R):
+            return _zoh_block(a21, a22, b, h, R, q, xg, wg)
+    size = flat[0].size
+    out = None
+    for i0 in range(0, size, _BLOCK):
+        res = block(*(x[i0:i0 + _BLOCK] for x in flat))
+        if out is None:
+            out = [np.empty(size) for _ in res]
+        for o, r in zip(out, res):
+            o[i0:i0 + _BLOCK] = r
+    if out is None:                             # no samples
+        out = [np.empty(0) for _ in block(*(np.ones(1) for _ in flat))]
+    out = [x.reshape(shape) for x in out]
+    k = 3 if T > 0.0 else 2
+    it = iter(out)
+    Ad = [[next(it) for _ in range(k)] for _ in range(k)]
+    Bd = [next(it) for _ in range(k)]
+    Qd = [[None] * k for _ in range(k)]
+    for i in range(k):
+        for j in range(i, k):
+            Qd[i][j] = Qd[j][i] = next(it)
+    Nd = [next(it) for _ in range(k)]
+    return shape, Ad, Bd, Qd, Nd, next(it)
+
+
+def _stack(shape, X):
+    """Return the nested list of arrays ``X`` (k x k or k) as one array ``shape + (k, k)``."""
+    if isinstance(X[0], list):
+        out = np.empty(shape + (len(X), len(X[0])))
+        for i, row in enumerate(X):
+            for j, x in enumerate(row):
+                out[..., i, j] = x
+        return out
+    out = np.empty(shape + (len(X),))
+    for i, x in enumerate(X):
+        out[..., i] = x
+    return out
+
+
+def _zoh_block(a21, a22, b, h, R, q, xg, wg):
+    """Entries of :func:`zoh_discretize` on one block (1-D arrays): Ad, Bd, Qd (upper), Nd, Rd."""
+    (p11, p12, p21, p22, g1, g2), at_nodes = _phi_gl(a21, a22, h, xg)
+    q11, q12, q22 = q
+    Qd11 = Qd12 = Qd22 = Nd1 = Nd2 = 0.0
+    Rd = R * h
+    for node, wi in zip(at_nodes, wg):          # Gauss-Legendre on [0, h]
+        w = 0.5 * h * wi
+        f11, f12, f21, f22, c1, c2 = node
+        c1, c2 = b * c1, b * c2
+        # Q M: rows of Q times the columns [Phi | Gamma]
+        t11, t12 = q11 * f11 + q12 * f21, q11 * f12 + q12 * f22
+        t21, t22 = q12 * f11 + q22 * f21, q12 * f12 + q22 * f22
+        u1, u2 = q11 * c1 + q12 * c2, q12 * c1 + q22 * c2
+        Qd11 = Qd11 + w * (f11 * t11 + f21 * t21)
+        Qd12 = Qd12 + w * (f11 * t12 + f21 * t22)
+        Qd22 = Qd22 + w * (f12 * t12 + f22 * t22)
+        Nd1 = Nd1 + w * (f11 * u1 + f21 * u2)
+        Nd2 = Nd2 + w * (f12 * u1 + f22 * u2)
+        Rd = Rd + w * (c1 * u1 + c2 * u2)
+    return p11, p12, p21, p22, b * g1, b * g2, Qd11, Qd12, Qd22, Nd1, Nd2, Rd
+
+
+def _servo_block(a21, a22, b, h, R, q, c, xg, wg):
+    """Entries of :func:`servo_discretize` on one block: Ad, Bd, Qd (upper), Nd, Rd."""
+    at_h, at_nodes = _phi_gl(a21, a22, h, xg)
+    fast = c * h > 2.0                           # a fast servo: no division by a tiny exp
+    hs = np.where(fast, 0.0, h) if fast.any() else h
+    a_half = np.exp(-0.5 * c * hs)               # exp(-s / T) by the same group property
+    a_off = {abs(x): np.exp(-0.5 * c * hs * abs(x)) for x in xg if x != 0.0}
+    a_nodes = [a_half if x == 0.0 else (a_half * a_off[x] if x > 0 else a_half / a_off[-x])
+               for x in xg]
+    if fast.any():
+        a_half = np.where(fast, np.exp(-0.5 * c * h), a_half)
+        a_nodes = [np.where(fast, np.exp(-0.5 * c * h * (1.0 + x)), al)
+                   for x, al in zip(xg, a_nodes)]
+    bd = b / (c * (a22 + c) - a21)              # b / det(A + I/T)
+    ac = a22 + c
+
+    def parts(phi, al):
+        p11, p12, p21, p22, g1, g2 = phi
+        pa = p22 - al
+        lam1 = bd * (ac * p12 - pa)             # (A + I/T)^-1 (Phi - a I) B
+        lam2 = bd * (c * pa - a21 * p12)
+        return p11, p12, p21, p22, b * g1, b * g2, lam1, lam2
+
+    al = a_half * a_half
+    p11, p12, p21, p22, g1, g2, l1, l2 = parts(at_h, al)
+    q11, q12, q22 = q
+    W = {}                                      # upper triangle of the 4 x 4 cost, elementwise
+    for phi, a_s, wi in zip(at_nodes, a_nodes, wg):
+        f11, f12, f21, f22, c1, c2, m1, m2 = parts(phi, a_s)
+        r1 = (f11, f12, m1, c1 - m1)            # e(s) = [r1; r2] [e0; m0; u]
+        r2 = (f21, f22, m2, c2 - m2)
+        w = 0.5 * h * wi
+        if q12 == 0.0:                          # w Q [r1; r2]
+            w1, w2 = w * q11, w * q22
+            u1, u2 = [w1 * x for x in r1], [w2 * y for y in r2]
+        else:
+            u1 = [w * (q11 * x + q12 * y) for x, y in zip(r1, r2)]
+            u2 = [w * (q12 * x + q22 * y) for x, y in zip(r1, r2)]
+        for i in range(4):
+            for j in range(i, 4):
+                term = r1[i] * u1[j] + r2[i] * u2[j]
+                W[i, j] = W[i, j] + term if (i, j) in W else term
+    z = np.zeros_like(h)
+    return (p11, p12, l1, p21, p22, l2, z, z, al, g1 - l1, g2 - l2, 1.0 - al,
+            W[0, 0], W[0, 1], W[0, 2], W[1, 1], W[1, 2], W[2, 2], W[0, 3], W[1, 3], W[2, 3],
+            W[3, 3] + R * h)
 
 
 def zoh_discretize(A, B, Q, R, h):
@@ -200,44 +433,8 @@ def zoh_discretize(A, B, Q, R, h):
         ``e^T Qd e + 2 e^T Nd u + Rd u^2 = int (e^T Q e + R u^2) dt`` over the interval.
 
     """
-    A = np.asarray(A, dtype=float)
-    B = np.asarray(B, dtype=float)
-    if A.shape[-2:] != (2, 2) or B.shape[-1:] != (2,) or A.shape[:-2] != B.shape[:-1]:
-        raise ValueError(f'zoh_discretize: shapes A {A.shape}, B {B.shape} do not match '
-                         f'(..., 2, 2), (..., 2)')
-    if (np.any(A[..., 0, 0] != 0.0) or np.any(A[..., 0, 1] != 1.0) or np.any(B[..., 0] != 0.0)
-            or not np.all(A[..., 1, 0] < 0.0)):
-        raise ValueError('zoh_discretize: A must be [[0, 1], [a21 < 0, a22]] and B [0, b] (15)')
-    shape = A.shape[:-2]
-    a21, a22, b = A[..., 1, 0], A[..., 1, 1], B[..., 1]
-    h = np.broadcast_to(np.asarray(h, dtype=float), shape)
-    R = np.broadcast_to(np.asarray(R, dtype=float), shape)
-    if not np.all(h > 0):
-        raise ValueError('zoh_discretize: hold intervals must be > 0')
-    p11, p12, p21, p22, g1, g2 = _phi(a21, a22, h)
-    Ad = np.stack([np.stack([p11, p12], -1), np.stack([p21, p22], -1)], -2)
-    Bd = np.stack([b * g1, b * g2], -1)
-    q11, q12, q22 = float(Q[0, 0]), float(Q[0, 1]), float(Q[1, 1])
-    Qd = np.zeros(shape + (2, 2))
-    Nd = np.zeros(shape + (2,))
-    Rd = R * h
-    for xi, wi in zip(_GL_X, _GL_W):            # Gauss-Legendre on [0, h]
-        s = 0.5 * h * (1.0 + xi)
-        w = 0.5 * h * wi
-        f11, f12, f21, f22, c1, c2 = _phi(a21, a22, s)
-        c1, c2 = b * c1, b * c2
-        # Q M: rows of Q times the columns [Phi | Gamma]
-        t11, t12 = q11 * f11 + q12 * f21, q11 * f12 + q12 * f22
-        t21, t22 = q12 * f11 + q22 * f21, q12 * f12 + q22 * f22
-        u1, u2 = q11 * c1 + q12 * c2, q12 * c1 + q22 * c2
-        Qd[..., 0, 0] += w * (f11 * t11 + f21 * t21)
-        Qd[..., 0, 1] += w * (f11 * t12 + f21 * t22)
-        Qd[..., 1, 1] += w * (f12 * t12 + f22 * t22)
-        Nd[..., 0] += w * (f11 * u1 + f21 * u2)
-        Nd[..., 1] += w * (f12 * u1 + f22 * u2)
-        Rd = Rd + w * (c1 * u1 + c2 * u2)
-    Qd[..., 1, 0] = Qd[..., 0, 1]
-    return Ad, Bd, Qd, Nd, Rd
+    shape, Ad, Bd, Qd, Nd, Rd = _discretize(A, B, Q, R, h, 0.0, len(_GL_X), 'zoh_discretize')
+    return _stack(shape, Ad), _stack(shape, Bd), _stack(shape, Qd), _stack(shape, Nd), Rd
 
 
 def riccati_discrete(Ad, Bd, Qd, Nd, Rd):
@@ -268,31 +465,11 @@ def riccati_discrete(Ad, Bd, Qd, Nd, Rd):
 
     Notes
     -----
-    The cross term is eliminated and the input scaled to unit weight before the loop
-    (``Abar = Ad - Bd Nd^T / Rd``, ``Qbar = Qd - Nd Nd^T / Rd``, ``b = Bd / sqrt(Rd)``), so that
-    ``P_k = Qbar + Abar^T (P - P b b^T P / (1 + b^T P b)) Abar`` with ``P = P_k+1``; ``K`` is then
-    evaluated from ``P_k+1`` on all samples at once.
+    Solved by :func:`_riccati` (stage maps composed chunk by chunk, then the recursion inside
+    all chunks at once).
 
     """
-    Ad, Bd, Qd, Nd = (np.asarray(x, dtype=float) for x in (Ad, Bd, Qd, Nd))
-    Rd = np.asarray(Rd, dtype=float)
-    M, n = Ad.shape[:2]
-    if not np.all(Rd > 0):
-        raise ValueError('riccati_discrete: Rd must be > 0')
-    Abar = Ad - np.einsum('...i,...j->...ij', Bd, Nd) / Rd[..., None, None]
-    Qbar = Qd - np.einsum('...i,...j->...ij', Nd, Nd) / Rd[..., None, None]
-    b = Bd / np.sqrt(Rd)[..., None]
-    P = np.zeros((M, n + 1, 2, 2))
-    p11, p12, p22 = _chunked_recursion(Abar, b, Qbar)
-    P[:, :n, 0, 0] = p11
-    P[:, :n, 0, 1] = P[:, :n, 1, 0] = p12
-    P[:, :n, 1, 1] = p22
-    Pn = P[:, 1:]                                               # P_k+1 of stage k
-    PB = np.einsum('mnij,mnj->mni', Pn, Bd)
-    den = Rd + np.einsum('mni,mni->mn', Bd, PB)
-    K = np.zeros((M, n + 1, 2))
-    K[:, :n] = (np.einsum('mni,mnij->mnj', PB, Ad) + Nd) / den[..., None]
-    return P, K
+    return _riccati(Ad, Bd, Qd, Nd, Rd, None, 'riccati_discrete')
 
 
 def stationary_gain(Ad, Bd, Qd, Nd, Rd, max_doublings: int = 64):
@@ -331,100 +508,6 @@ def stationary_gain(Ad, Bd, Qd, Nd, Rd, max_doublings: int = 64):
     return (np.einsum('...i,...ij->...j', PB, Ad) + Nd) / den[..., None]
 
 
-def _chunked_recursion(Abar, b, Qbar, chunk: int | None = None):
-    """
-    Return ``P_k = F_k(P_k+1)``, ``F_k(P) = Qbar + Abar^T P (I + b b^T P)^-1 Abar``, ``P_n = 0``.
-
-    The maps are composed exactly, chunk by chunk: a composition of such maps is again one,
-    ``F(P) = J + A^T P (I + C P)^-1 A``, and prepending a stage ``(Abar, b b^T, Qbar)`` to
-    ``(A, C, J)`` gives, with ``w = J b``, ``s = 1 / (1 + b^T w)``::
-
-        A' = A (Abar - s b (Abar^T w)^T),   C' = C + s (A b)(A b)^T,
-        J' = Qbar + Abar^T (J - s w w^T) Abar
-
-    All chunks (and systems) are swept backwards together with array operations; the chunk maps
-    then carry P from chunk to chunk (a short scalar loop), and every sample's P follows from its
-    suffix map and the P after its chunk.  Returns the entries ``p11, p12, p22`` (M, n).
-    """
-    M, n = Abar.shape[:2]
-    m = chunk or max(8, int(np.sqrt(n / 2.0)))
-    C = -(-n // m)
-    pad = C * m - n
-
-    # (M, n) -> (M, C, m), padded with identity stages (Abar = I, b = 0, Qbar = 0)
-    a = [Abar[..., 0, 0], Abar[..., 0, 1], Abar[..., 1, 0], Abar[..., 1, 1]]
-    eye = [1.0, 0.0, 0.0, 1.0]
-    a = [np.concatenate([x, np.full((M, pad), e)], axis=1).reshape(M, C, m)
-         for x, e in zip(a, eye)]
-    b1, b2, q11, q12, q22 = (np.concatenate([x, np.zeros((M, pad))], axis=1).reshape(M, C, m)
-                             for x in (b[..., 0], b[..., 1], Qbar[..., 0, 0], Qbar[..., 0, 1],
-                                       Qbar[..., 1, 1]))
-    shape = (M, C)
-    A11, A12, A21, A22 = np.ones(shape), np.zeros(shape), np.zeros(shape), np.ones(shape)
-    C11, C12, C22 = np.zeros(shape), np.zeros(shape), np.zeros(shape)
-    J11, J12, J22 = np.zeros(shape), np.zeros(shape), np.zeros(shape)
-    store = np.empty((10, M, C, m))
-    for p in range(m - 1, -1, -1):
-        e11, e12, e21, e22 = a[0][..., p], a[1][..., p], a[2][..., p], a[3][..., p]
-        f1, f2 = b1[..., p], b2[..., p]
-        w1 = J11 * f1 + J12 * f2                                  # w = J b
-        w2 = J12 * f1 + J22 * f2
-        s = 1.0 / (1.0 + f1 * w1 + f2 * w2)
-        v1 = e11 * w1 + e21 * w2                                  # Abar^T w
-        v2 = e12 * w1 + e22 * w2
-        sf1, sf2 = s * f1, s * f2
-        x11, x12 = e11 - sf1 * v1, e12 - sf1 * v2                 # Abar - s b v^T
-        x21, x22 = e21 - sf2 * v1, e22 - sf2 * v2
-        u1 = A11 * f1 + A12 * f2                                  # A b
-        u2 = A21 * f1 + A22 * f2
-        A11, A12, A21, A22 = (A11 * x11 + A12 * x21, A11 * x12 + A12 * x22,
-                              A21 * x11 + A22 * x21, A21 * x12 + A22 * x22)
-        su1, su2 = s * u1, s * u2
-        C11 = C11 + su1 * u1
-        C12 = C12 + su1 * u2
-        C22 = C22 + su2 * u2
-        sw1, sw2 = s * w1, s * w2
-        m11, m12, m22 = J11 - sw1 * w1, J12 - sw1 * w2, J22 - sw2 * w2   # J - s w w^T
-        y11, y12 = m11 * e11 + m12 * e21, m11 * e12 + m12 * e22          # (J - s w w^T) Abar
-        y21, y22 = m12 * e11 + m22 * e21, m12 * e12 + m22 * e22
-        J11 = q11[..., p] + e11 * y11 + e21 * y21
-        J12 = q12[..., p] + e11 * y12 + e21 * y22
-        J22 = q22[..., p] + e12 * y12 + e22 * y22
-        store[:, :, :, p] = (A11, A12, A21, A22, C11, C12, C22, J11, J12, J22)
-    # P after each chunk: apply the whole-chunk maps from the end (scalar loop per system)
-    first = store[:, :, :, 0].tolist()                            # (10, M, C)
-    after = np.zeros((3, M, C))
-    for sys_ in range(M):
-        g = [first[i][sys_] for i in range(10)]
-        r11 = r12 = r22 = 0.0
-        for c in range(C - 1, -1, -1):
-            after[0, sys_, c], after[1, sys_, c], after[2, sys_, c] = r11, r12, r22
-            r11, r12, r22 = _apply(r11, r12, r22, *(g[i][c] for i in range(10)))
-    # every sample: its suffix map within the chunk applied to the P after the chunk
-    out = _apply(*(after[i][..., None] for i in range(3)), *store)
-    return tuple(x.reshape(M, C * m)[:, :n] for x in out)
-
-
-def _apply(r11, r12, r22, A11, A12, A21, A22, C11, C12, C22, J11, J12, J22):
-    """
-    Apply a chunk map: ``F(P) = J + A^T P (I + C P)^-1 A`` for the 2x2 symmetric ``P``.
-
-    ``P = [[r11, r12], [r12, r22]]``; computed as ``J + A^T Y A`` with the symmetric
-    ``Y = P (I + C P)^-1``.  Elementwise: the arguments are floats, or arrays that broadcast
-    (one map per element).  Returns the entries ``F11, F12, F22``.
-    """
-    g11, g12 = 1.0 + C11 * r11 + C12 * r12, C11 * r12 + C12 * r22    # I + C P
-    g21, g22 = C12 * r11 + C22 * r12, 1.0 + C12 * r12 + C22 * r22
-    det = g11 * g22 - g12 * g21
-    y11 = (r11 * g22 - r12 * g21) / det
-    y12 = (r12 * g11 - r11 * g12) / det
-    y22 = (r22 * g11 - r12 * g12) / det
-    z11, z12 = y11 * A11 + y12 * A21, y11 * A12 + y12 * A22
-    z21, z22 = y12 * A11 + y22 * A21, y12 * A12 + y22 * A22
-    return (J11 + A11 * z11 + A21 * z21, J12 + A11 * z12 + A21 * z22,
-            J22 + A12 * z12 + A22 * z22)
-
-
 def delayed_law(Ad, Bd, K, L: int):
     """
     Return the measured-form gains of the L-sample-delay optimum (module notes).
@@ -461,12 +544,12 @@ def delayed_law(Ad, Bd, K, L: int):
     if n <= 0:
         return out
     # row vector v = K_k+L Phi(k+L, k+j+1), built backwards over j = L-1 .. 0
-    v = K[L:].copy()                            # (n, 2): K_k+L
+    v = [K[L:, 0], K[L:, 1]]                    # K_k+L
     for j in range(L - 1, -1, -1):
-        idx = np.arange(n) + j                  # stage k + j
-        out[:n, 2 + j] = np.einsum('ni,ni->n', v, Bd[idx])
-        v = np.einsum('ni,nij->nj', v, Ad[idx])
-    out[:n, :2] = v
+        a, b = Ad[j:j + n], Bd[j:j + n]         # stage k + j
+        out[:n, 2 + j] = v[0] * b[:, 0] + v[1] * b[:, 1]
+        v = [v[0] * a[:, 0, 0] + v[1] * a[:, 1, 0], v[0] * a[:, 0, 1] + v[1] * a[:, 1, 1]]
+    out[:n, 0], out[:n, 1] = v
     return out
 
 
@@ -549,129 +632,352 @@ def servo_discretize(A, B, Q, R, h, T, n_gl: int = 5):
         ``x_k+1 = Ad x_k + Bd u_k`` and the stage cost ``x^T Qd x + 2 x^T Nd u + Rd u^2``.
 
     """
-    A = np.asarray(A, dtype=float)
-    B = np.asarray(B, dtype=float)
     T = float(T)
     if not T > 0.0:
         raise ValueError(f'servo_discretize: T must be > 0, got {T!r}')
-    shape = A.shape[:-2]
-    a21, a22, b = A[..., 1, 0], A[..., 1, 1], B[..., 1]
-    h = np.broadcast_to(np.asarray(h, dtype=float), shape)
-    R = np.broadcast_to(np.asarray(R, dtype=float), shape)
-    c = 1.0 / T
-    det = c * (a22 + c) - a21                   # det(A + I/T) > 0 unless -1/T is a pole of (15)
-    if not np.all(np.abs(det) > 1e-9 * (c * c - a21)):
-        raise ConfigError('servo_time_constant: -1/T is (nearly) a pole of the joint model (15); '
-                          'the servo-lag synthesis needs a different time constant')
-
-    def parts(s):
-        p11, p12, p21, p22, g1, g2 = _phi(a21, a22, s)
-        al = np.exp(-c * s)
-        lam1 = b * ((a22 + c) * p12 - (p22 - al)) / det      # (A + I/T)^-1 (Phi - a I) B
-        lam2 = b * (c * (p22 - al) - a21 * p12) / det
-        return p11, p12, p21, p22, b * g1, b * g2, lam1, lam2, al
-
-    p11, p12, p21, p22, g1, g2, l1, l2, al = parts(h)
-    z = np.zeros(shape)
-    Ad = np.stack([np.stack([p11, p12, l1], -1), np.stack([p21, p22, l2], -1),
-                   np.stack([z, z, al], -1)], -2)
-    Bd = np.stack([g1 - l1, g2 - l2, 1.0 - al], -1)
-    W = np.zeros((4, 4) + shape)                # matrix axes first: elementwise, no tiny matmuls
-    xg, wg = np.polynomial.legendre.leggauss(int(n_gl))
-    q11, q12, q22 = float(Q[0, 0]), float(Q[0, 1]), float(Q[1, 1])
-    for xi, wi in zip(xg, wg):
-        s = 0.5 * h * (1.0 + xi)
-        f11, f12, f21, f22, c1, c2, m1, m2, _ = parts(s)
-        r1 = np.stack([f11, f12, m1, c1 - m1])          # e(s) = [r1; r2] [e0; m0; u]
-        r2 = np.stack([f21, f22, m2, c2 - m2])
-        w = 0.5 * h * wi
-        u1, u2 = w * (q11 * r1 + q12 * r2), w * (q12 * r1 + q22 * r2)     # w Q [r1; r2]
-        W += r1[:, None] * u1[None] + r2[:, None] * u2[None]
-    W[3, 3] += R * h
-    W = np.moveaxis(W, (0, 1), (-2, -1))
-    return Ad, Bd, W[..., :3, :3], W[..., :3, 3], W[..., 3, 3]
+    shape, Ad, Bd, Qd, Nd, Rd = _discretize(A, B, Q, R, h, T, n_gl, 'servo_discretize')
+    return _stack(shape, Ad), _stack(shape, Bd), _stack(shape, Qd), _stack(shape, Nd), Rd
 
 
 def riccati_discrete_n(Ad, Bd, Qd, Nd, Rd, chunk: int | None = None):
     """
     Solve the backward discrete Riccati recursion of an n-state, single-input model.
 
-    The n-state form of :func:`riccati_discrete` (same conventions, ``P_N-1 = 0``): the stage
-    maps are composed exactly chunk by chunk as in :func:`_chunked_recursion`, with batched
-    matrix products over all chunks and systems.
+    The n-state form of :func:`riccati_discrete` (same conventions, ``P_N-1 = 0``, same solver
+    :func:`_riccati`); ``chunk`` sets the chunk length (default ``~sqrt(N) / 4``).
 
     Returns
     -------
     P : (M, N, n, n) ; K : (M, N, n)
 
     """
+    return _riccati(Ad, Bd, Qd, Nd, Rd, chunk, 'riccati_discrete_n')
+
+
+def _riccati(Ad, Bd, Qd, Nd, Rd, chunk, name):
+    """Solve the recursion of :func:`riccati_discrete` / :func:`riccati_discrete_n` (arrays)."""
     Ad, Bd, Qd, Nd = (np.asarray(x, dtype=float) for x in (Ad, Bd, Qd, Nd))
     Rd = np.asarray(Rd, dtype=float)
-    M, n, k = Ad.shape[:3]
-    if not np.all(Rd > 0):
-        raise ValueError('riccati_discrete_n: Rd must be > 0')
-    Abar = Ad - np.einsum('...i,...j->...ij', Bd, Nd) / Rd[..., None, None]
-    Qbar = Qd - np.einsum('...i,...j->...ij', Nd, Nd) / Rd[..., None, None]
-    b = Bd / np.sqrt(Rd)[..., None]
-    m = chunk or max(8, int(np.sqrt(n / 2.0)))
+    k = Ad.shape[2]
+    return _riccati_entries([[Ad[..., i, j] for j in range(k)] for i in range(k)],
+                            [Bd[..., i] for i in range(k)],
+                            [[Qd[..., i, j] for j in range(k)] for i in range(k)],
+                            [Nd[..., i] for i in range(k)], Rd, chunk, name)
+
+
+def _layout(M, n, chunk=None):
+    """
+    Return the chunk length ``m``, the number of chunks ``C`` and the chunk layout of (M, n).
+
+    ``lay(x, fill)`` maps (M, n) to (m, M, C), ``[p, j, c] = x[j, c m + p]`` (step p of every
+    chunk contiguous; the ``C m - n`` places after ``t_f`` hold ``fill``).
+    """
+    m = min(n, chunk or max(4, min(64, int(round(math.sqrt(n) / 4.0)))))
     C = -(-n // m)
-    pad = C * m - n
-    eye = np.eye(k)
-    Abar = np.concatenate([Abar, np.broadcast_to(eye, (M, pad, k, k))], 1).reshape(M, C, m, k, k)
-    b = np.concatenate([b, np.zeros((M, pad, k))], 1).reshape(M, C, m, k)
-    Qbar = np.concatenate([Qbar, np.zeros((M, pad, k, k))], 1).reshape(M, C, m, k, k)
-    Am = np.broadcast_to(eye, (M, C, k, k)).copy()
-    Cm = np.zeros((M, C, k, k))
-    Jm = np.zeros((M, C, k, k))
-    store = np.empty((3, M, C, m, k, k))
-    for p in range(m - 1, -1, -1):
-        E, f = Abar[:, :, p], b[:, :, p]
-        w = np.einsum('...ij,...j->...i', Jm, f)                          # w = J b
-        s = 1.0 / (1.0 + np.einsum('...i,...i->...', f, w))
-        v = np.einsum('...ji,...j->...i', E, w)                           # Abar^T w
-        X = E - s[..., None, None] * np.einsum('...i,...j->...ij', f, v)
-        u = np.einsum('...ij,...j->...i', Am, f)                          # A b
-        Am = Am @ X
-        Cm = Cm + s[..., None, None] * np.einsum('...i,...j->...ij', u, u)
-        Y = Jm - s[..., None, None] * np.einsum('...i,...j->...ij', w, w)
-        Jm = Qbar[:, :, p] + np.swapaxes(E, -1, -2) @ Y @ E
-        store[0, :, :, p], store[1, :, :, p], store[2, :, :, p] = Am, Cm, Jm
-    first = store[:, :, :, 0]                                             # whole-chunk maps
-    after = np.zeros((M, C, k, k))
-    Pc = np.zeros((M, k, k))
-    for c in range(C - 1, -1, -1):
-        after[:, c] = Pc
-        Pc = _apply_n(Pc, first[0, :, c], first[1, :, c], first[2, :, c])
-    P = np.zeros((M, n + 1, k, k))
-    P[:, :n] = _apply_n(after[:, :, None], store[0], store[1], store[2]).reshape(
-        M, C * m, k, k)[:, :n]
-    P = 0.5 * (P + np.swapaxes(P, -1, -2))
-    Pn = P[:, 1:]
-    PB = np.einsum('mnij,mnj->mni', Pn, Bd)
-    den = Rd + np.einsum('mni,mni->mn', Bd, PB)
-    K = np.zeros((M, n + 1, k))
-    K[:, :n] = (np.einsum('mni,mnij->mnj', PB, Ad) + Nd) / den[..., None]
+
+    def lay(x, fill):
+        buf = np.empty((M, C * m))
+        buf[:, :n] = x
+        buf[:, n:] = fill
+        return np.ascontiguousarray(buf.reshape(M, C, m).transpose(2, 0, 1))
+
+    return m, C, lay
+
+
+def _unlay(x, n):
+    """Inverse of the chunk layout of :func:`_layout`: (m, M, C) -> (M, n)."""
+    m, M, C = x.shape
+    return x.transpose(1, 2, 0).reshape(M, C * m)[:, :n]
+
+
+def _riccati_entries(Ad, Bd, Qd, Nd, Rd, chunk, name, keep=None):
+    """
+    Solve the recursion of :func:`riccati_discrete` for k states given as entries.
+
+    ``Ad, Qd`` are k x k and ``Bd, Nd`` k nested lists of (M, n) arrays, ``Rd`` (M, n); moved to
+    the chunk layout (:func:`_layout`) and solved by :func:`_riccati_layout`.  Returns ``P``
+    (M, n+1, keep, keep) (``keep`` leading states, default all) and ``K`` (M, n+1, k).
+    """
+    Rd = np.asarray(Rd, dtype=float)
+    if not np.all(Rd > 0):
+        raise ValueError(f'{name}: Rd must be > 0')
+    M, n = Rd.shape
+    k = len(Bd)
+    m, C, lay = _layout(M, n, chunk)
+    Pl, Kl = _riccati_layout([[lay(x, 0.0) for x in row] for row in Ad],
+                             [lay(x, 0.0) for x in Bd],
+                             [[lay(x, 0.0) for x in row] for row in Qd],
+                             [lay(x, 0.0) for x in Nd], lay(Rd, 1.0), n)
+    return _assemble(Pl, Kl, n, k if keep is None else keep)
+
+
+def _assemble(Pl, Kl, n, keep):
+    """P (M, n+1, keep, keep) and K (M, n+1, k) from the layout entries, ``P_N-1 = K_N-1 = 0``."""
+    m, M, C = Kl[0].shape
+    P = np.zeros((M, n + 1, keep, keep))
+    for i in range(keep):
+        for j in range(i, keep):
+            P[:, :n, i, j] = P[:, :n, j, i] = _unlay(Pl[i][j], n)
+    K = np.zeros((M, n + 1, len(Kl)))
+    for j, x in enumerate(Kl):
+        K[:, :n, j] = _unlay(x, n)
     return P, K
 
 
-def _apply_n(P, A, C, J):
+def _riccati_layout(Ad, Bd, Qd, Nd, Rd, n):
+    """
+    Return the entries of ``P_k`` and ``K_k`` in the chunk layout (m, M, C) of :func:`_layout`.
+
+    The cross term is eliminated and the input scaled to unit weight (``Abar = Ad - Bd Nd^T / Rd``,
+    ``Qbar = Qd - Nd Nd^T / Rd``, ``b = Bd / sqrt(Rd)``), so that stage ``k`` is the map
+    ``P_k = F_k(P_k+1) = Qbar + Abar^T (P - P b b^T P / (1 + b^T P b)) Abar`` of ``P = P_k+1``;
+    the places after ``t_f`` are identity stages (``Abar = I``, ``b = 0``, ``Qbar = 0``).  The
+    maps of all chunks are composed (:func:`_chunk_maps`), the P at every chunk end follows from
+    the chunk maps (:func:`_chunk_ends`), and the recursion itself then runs inside all chunks at
+    once (:func:`_sweep`); every step is one array operation per matrix entry over all chunks and
+    systems.  ``K_k = (Rd + Bd^T P Bd)^-1 (Bd^T P Ad + Nd^T)`` with ``P = P_k+1`` on all samples
+    at once.
+    """
+    k = len(Bd)
+    m, M, C = Rd.shape
+    p0 = n - (C - 1) * m                        # first place after t_f in the last chunk
+    sq = np.sqrt(Rd)
+    nr = [x / Rd for x in Nd]
+    Ab = [[Ad[i][j] - Bd[i] * nr[j] for j in range(k)] for i in range(k)]          # Abar
+    Qb = [[None] * k for _ in range(k)]
+    for i in range(k):
+        for j in range(i, k):
+            Qb[i][j] = Qb[j][i] = Qd[i][j] - Nd[i] * nr[j]
+    fb = [x / sq for x in Bd]                                                       # b
+    for i in range(k):
+        fb[i][p0:, :, C - 1] = 0.0
+        for j in range(k):
+            Ab[i][j][p0:, :, C - 1] = float(i == j)
+            if j >= i:
+                Qb[i][j][p0:, :, C - 1] = 0.0
+
+    def stage(p):
+        return ([[x[p] for x in row] for row in Ab], [x[p] for x in fb],
+                [[x[p] for x in row] for row in Qb])
+
+    maps = _chunk_maps(stage, m, k)
+    ends = _chunk_ends(*(np.stack([np.stack(r, -1) for r in X], -2) for X in maps))
+    P = _sweep(stage, m, k, [[ends[..., i, j] for j in range(k)] for i in range(k)])
+
+    def after(x):                                # P_k+1 at the place of stage k
+        y = np.empty_like(x)
+        y[:-1] = x[1:]
+        y[-1, :, :-1] = x[0, :, 1:]
+        y[-1, :, -1] = 0.0                       # P_N-1 = 0 (or an identity stage after t_f)
+        return y
+
+    Pn = [[None] * k for _ in range(k)]
+    for i in range(k):
+        for j in range(i, k):
+            Pn[i][j] = Pn[j][i] = after(P[i][j])
+    PB = [_dot(Pn[i], Bd) for i in range(k)]
+    den = Rd + _dot(Bd, PB)
+    K = [(_dot(PB, [Ad[i][j] for i in range(k)]) + Nd[j]) / den for j in range(k)]
+    return P, K
+
+
+def solve_sampled(A, B, Q, R, h, T: float = 0.0):
+    """
+    Return the joint ZOH model, the cost-to-go and the gain of the sampled synthesis.
+
+    :func:`zoh_discretize` (``T = 0``) or :func:`servo_discretize` (``T > 0``) and the recursion
+    (:func:`riccati_discrete`, :func:`riccati_discrete_n`) in one pass on the matrix entries,
+    evaluated directly in the chunk layout of the recursion (:func:`_layout`).  With the servo
+    lag, ``Ad, Bd`` are still the joint's ZOH model (``Phi(h)``, ``Gam(h) = (Gam - Lam) + Lam``),
+    ``P`` the error block of the cost-to-go and ``K`` the gain on the error (:func:`fold_servo`).
+
+    Parameters
+    ----------
+    A : (M, N-1, 2, 2) array
+        Joint models (15) of the stages.
+    B : (M, N-1, 2) array
+        Their input matrices.
+    Q, R, h, T
+        As in :func:`servo_discretize` (``T = 0``: no servo lag).
+
+    Returns
+    -------
+    Ad : (M, N-1, 2, 2) ; Bd : (M, N-1, 2) ; P : (M, N, 2, 2) ; K : (M, N, 2)
+
+    """
+    T = float(T)
+    A = np.asarray(A, dtype=float)
+    M, n = A.shape[:2]
+    m, C, lay = _layout(M, n)
+    name = 'servo_discretize' if T > 0.0 else 'zoh_discretize'
+    shape, Ad, Bd, Qd, Nd, Rd = _discretize(A, B, Q, R, h, T, 5 if T > 0.0 else len(_GL_X), name,
+                                            layout=lay)
+    if not np.all(Rd > 0):
+        raise ValueError(f'riccati_discrete{"_n" if T > 0.0 else ""}: Rd must be > 0')
+    Pl, Kl = _riccati_layout(Ad, Bd, Qd, Nd, Rd, n)
+    P, K = _assemble(Pl, Kl, n, 2)
+    if T > 0.0:
+        Bd = [Bd[i] + Ad[i][2] for i in range(2)]
+        K = fold_servo(K)
+    Ad2 = np.empty((M, n, 2, 2))
+    Bd2 = np.empty((M, n, 2))
+    for i in range(2):
+        Bd2[..., i] = _unlay(Bd[i], n)
+        for j in range(2):
+            Ad2[..., i, j] = _unlay(Ad[i][j], n)
+    return Ad2, Bd2, P, K
+
+
+def _dot(x, y):
+    """Return ``sum_i x_i y_i`` of two lists of arrays."""
+    acc = x[0] * y[0]
+    for a, b in zip(x[1:], y[1:]):
+        acc += a * b
+    return acc
+
+
+def _step(J, E, f, Q):
+    """
+    Return ``w = J b``, ``s = 1 / (1 + b^T w)`` and ``Qbar + Abar^T (J - s w w^T) Abar``.
+
+    One stage map applied to ``J`` (entries as lists of arrays, elementwise); ``E, f, Q`` are
+    the stage's ``Abar, b, Qbar``.
+    """
+    k = len(f)
+    w = [_dot(J[i], f) for i in range(k)]
+    s = 1.0 / (1.0 + _dot(f, w))
+    sw = [s * x for x in w]
+    Y = [[None] * k for _ in range(k)]
+    for i in range(k):
+        for j in range(i, k):
+            Y[i][j] = Y[j][i] = J[i][j] - sw[i] * w[j]
+    cols = [[E[r][j] for r in range(k)] for j in range(k)]
+    Z = [[_dot(Y[i], cols[j]) for j in range(k)] for i in range(k)]            # Y Abar
+    out = [[None] * k for _ in range(k)]
+    for i in range(k):
+        for j in range(i, k):
+            out[i][j] = out[j][i] = _dot(cols[i], [Z[r][j] for r in range(k)]) + Q[i][j]
+    return w, s, out
+
+
+def _chunk_maps(stage, m, k):
+    """
+    Return the map ``F(P) = J + A^T P (I + C P)^-1 A`` of every chunk (entries ``A, C, J``).
+
+    A composition of stage maps is again one; prepending a stage ``(Abar, b b^T, Qbar)`` to
+    ``(A, C, J)`` gives, with ``w = J b``, ``s = 1 / (1 + b^T w)``::
+
+        A' = A (Abar - s b (Abar^T w)^T),   C' = C + s (A b)(A b)^T,
+        J' = Qbar + Abar^T (J - s w w^T) Abar
+
+    All chunks (and systems) are swept backwards together, starting from the last stage's map
+    ``(Abar, b b^T, Qbar)``.
+    """
+    E, f, J = stage(m - 1)
+    A = [row[:] for row in E]
+    C = [[f[i] * f[j] for j in range(k)] for i in range(k)]
+    for p in range(m - 2, -1, -1):
+        E, f, Q = stage(p)
+        w, s, J_next = _step(J, E, f, Q)
+        v = [_dot([E[r][j] for r in range(k)], w) for j in range(k)]            # Abar^T w
+        sf = [s * x for x in f]
+        X = [[E[i][j] - sf[i] * v[j] for j in range(k)] for i in range(k)]
+        u = [_dot(A[i], f) for i in range(k)]                                   # A b
+        A = [[_dot(A[i], [X[r][j] for r in range(k)]) for j in range(k)] for i in range(k)]
+        su = [s * x for x in u]
+        C_next = [[None] * k for _ in range(k)]
+        for i in range(k):
+            for j in range(i, k):
+                C_next[i][j] = C_next[j][i] = C[i][j] + su[i] * u[j]
+        C, J = C_next, J_next
+    return A, C, J
+
+
+def _sweep(stage, m, k, P):
+    """Run the recursion inside all chunks from ``P`` at their ends; returns P (m, ...) entries."""
+    out = [[None] * k for _ in range(k)]
+    for i in range(k):
+        for j in range(i, k):
+            out[i][j] = out[j][i] = np.empty((m,) + np.shape(P[0][0]))
+    for p in range(m - 1, -1, -1):
+        P = _step(P, *stage(p))[2]
+        for i in range(k):
+            for j in range(i, k):
+                out[i][j][p] = P[i][j]
+    return out
+
+
+def _chunk_ends(A, C, J, direct: int = 8):
+    """
+    Return the P after each of ``L`` chunk maps (S, L, k, k), with ``P = 0`` after the last.
+
+    Composes the maps in groups of ``~L^(1/3)`` (general composition, :func:`_compose`), takes
+    the group ends recursively, then applies the maps inside the groups; ``L <= direct``: applies
+    them one after the other.
+    """
+    S, L, k = A.shape[:3]
+    if L <= direct:
+        out = np.zeros((S, L, k, k))
+        P = out[:, L - 1]
+        for c in range(L - 1, 0, -1):
+            P = _apply_map(P, A[:, c], C[:, c], J[:, c])
+            out[:, c - 1] = P
+        return out
+    g = max(2, int(math.ceil(L ** (1.0 / 3.0))))
+    G = -(-L // g)
+    pad = G * g - L                                     # identity maps after the last chunk
+    A = np.concatenate([A, np.broadcast_to(np.eye(k), (S, pad, k, k))], 1).reshape(S, G, g, k, k)
+    C = np.concatenate([C, np.zeros((S, pad, k, k))], 1).reshape(S, G, g, k, k)
+    J = np.concatenate([J, np.zeros((S, pad, k, k))], 1).reshape(S, G, g, k, k)
+    gA, gC, gJ = A[:, :, g - 1], C[:, :, g - 1], J[:, :, g - 1]
+    for p in range(g - 2, -1, -1):
+        gA, gC, gJ = _compose(A[:, :, p], C[:, :, p], J[:, :, p], gA, gC, gJ)
+    P = _chunk_ends(gA, gC, gJ, direct)                 # P after each group
+    out = np.empty((S, G, g, k, k))
+    for p in range(g - 1, -1, -1):
+        out[:, :, p] = P
+        P = _apply_map(P, A[:, :, p], C[:, :, p], J[:, :, p])
+    return out.reshape(S, G * g, k, k)[:, :L]
+
+
+def _sym(X):
+    """Return the symmetric part of a batch of square matrices."""
+    return 0.5 * (X + np.swapaxes(X, -1, -2))
+
+
+def _apply_map(P, A, C, J):
     """Apply a composed map ``F(P) = J + A^T P (I + C P)^-1 A`` (batched, n x n)."""
     Y = P @ _inv(np.eye(P.shape[-1]) + C @ P)
-    return J + np.swapaxes(A, -1, -2) @ Y @ A
+    return _sym(J + np.swapaxes(A, -1, -2) @ Y @ A)
+
+
+def _compose(A1, C1, J1, A2, C2, J2):
+    """
+    Return the map of ``F1(F2(P))``: ``(A1, C1, J1)`` the earlier stages, ``(A2, C2, J2)`` later.
+
+    With ``W = (I + C1 J2)^-1``: ``A = A2 W A1``, ``C = A2 W C1 A2^T + C2``,
+    ``J = A1^T J2 W A1 + J1`` (batched, n x n).
+    """
+    W = _inv(np.eye(A1.shape[-1]) + C1 @ J2)
+    A2W = A2 @ W
+    return (A2W @ A1, _sym(A2W @ C1 @ np.swapaxes(A2, -1, -2) + C2),
+            _sym(np.swapaxes(A1, -1, -2) @ (J2 @ W) @ A1 + J1))
 
 
 def _inv(G):
-    """Batched inverse; 2 x 2 and 3 x 3 in closed form (3 x 3: cross products of the columns)."""
+    """Batched inverse; 2 x 2 and 3 x 3 in closed form (3 x 3: cross products of the rows)."""
     if G.shape[-1] == 2:
         det = G[..., 0, 0] * G[..., 1, 1] - G[..., 0, 1] * G[..., 1, 0]
-        return np.stack([np.stack([G[..., 1, 1], -G[..., 0, 1]], -1),
-                         np.stack([-G[..., 1, 0], G[..., 0, 0]], -1)], -2) / det[..., None, None]
+        out = np.empty(G.shape)
+        out[..., 0, 0], out[..., 1, 1] = G[..., 1, 1], G[..., 0, 0]
+        out[..., 0, 1], out[..., 1, 0] = -G[..., 0, 1], -G[..., 1, 0]
+        return out / det[..., None, None]
     if G.shape[-1] != 3:
         return np.linalg.inv(G)
-    c0, c1, c2 = G[..., :, 0], G[..., :, 1], G[..., :, 2]
-    adj = np.stack([np.cross(c1, c2), np.cross(c2, c0), np.cross(c0, c1)], -2)
-    det = np.einsum('...i,...i->...', c0, adj[..., 0, :])
-    return adj / det[..., None, None]
+    U, V = G[..., [1, 2, 0], :], G[..., [2, 0, 1], :]            # rows (b, c, a), (c, a, b)
+    X = U[..., [1, 2, 0]] * V[..., [2, 0, 1]] - U[..., [2, 0, 1]] * V[..., [1, 2, 0]]
+    det = np.einsum('...j,...j->...', G[..., 0, :], X[..., 0, :])  # rows b x c, c x a, a x b
+    return np.swapaxes(X, -1, -2) / det[..., None, None]
 
 
 def stationary_gain_n(Ad, Bd, Qd, Nd, Rd, max_doublings: int = 64):

@@ -138,6 +138,7 @@ from soft_ilc_ros.params.configs import ControllerConfig
 from soft_ilc_ros.params.schema import (check_unknown, check_value, CONTROLLER_NODE,
                                         CONTROLLER_SCHEMA)
 from soft_ilc_ros.qbmove.units import DEFAULT_MAX_STIFFNESS_TICKS, ticks_to_rad
+from soft_ilc_ros.realtime import realtime_section
 from soft_ilc_ros.recording.bag import bag_name, BagRecorder
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 from std_srvs.srv import Trigger
@@ -686,15 +687,19 @@ class ControllerNode(Node):
             self._drive_in_callback(k)
             return
         engine = self.engine
-        while not engine.done:
-            states = self._next_states()
-            for stamp, q in states[:-1]:          # superseded before they could be processed
-                engine.record(stamp, q)
-            cmd = engine.step(*states[-1])
-            if cmd is not None:
-                self._send(k, cmd)
-            if self.sync is not None:
-                self._sync_step(engine)
+        # realtime_priority: SCHED_FIFO for the stepping only (the update runs at normal)
+        with realtime_section(int(self.cfg.params.get('realtime_priority', 0))) as rt:
+            if rt.requested and not rt.ok:
+                self.get_logger().warning(rt.text(), throttle_duration_sec=3600.0)
+            while not engine.done:
+                states = self._next_states()
+                for stamp, q in states[:-1]:      # superseded before they could be processed
+                    engine.record(stamp, q)
+                cmd = engine.step(*states[-1])
+                if cmd is not None:
+                    self._send(k, cmd)
+                if self.sync is not None:
+                    self._sync_step(engine)
 
     def _drive_in_callback(self, k: int) -> None:
         """

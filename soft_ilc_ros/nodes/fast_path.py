@@ -48,9 +48,11 @@ with :func:`~soft_ilc_ros.nodes.ros_common.publish_releasing_gil` (a blocked Dat
 cannot stop the hot path).  Nothing is dropped: :meth:`SideWork.flush` waits until everything
 queued is done (the node calls it before it closes a trial's bag).
 
-Real-time priority (opt-in): with ``SOFT_ILC_RT_PRIORITY=N`` (1..99) in the environment the
-fast-path thread asks for ``SCHED_FIFO`` priority N (:func:`set_fifo_priority`; needs
-CAP_SYS_NICE, e.g. root, and is silently skipped otherwise).
+Real-time priority: the owner's ``realtime_priority`` parameter (0 = normal scheduling, the
+default) gives the fast-path thread ``SCHED_FIFO`` at that priority and locks the process's
+memory (:func:`soft_ilc_ros.realtime.make_realtime`; needs CAP_SYS_NICE, e.g. root: otherwise one
+warning and normal scheduling).  ``SOFT_ILC_RT_PRIORITY=N`` in the environment, the former
+opt-in, still applies when the parameter is 0.
 """
 from __future__ import annotations
 
@@ -62,36 +64,33 @@ from typing import Callable
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from soft_ilc_ros.nodes.ros_common import publish_releasing_gil
+from soft_ilc_ros.realtime import make_realtime, PRIORITY_MAX, RealtimeResult
 
 #: Suffix of the internal node's name.
 LOOP_NODE_SUFFIX = '_loop'
-#: Environment variable of the opt-in SCHED_FIFO priority of the fast-path thread.
+#: Environment variable of the SCHED_FIFO priority of the fast-path thread when the owner's
+#: ``realtime_priority`` is 0 (the former opt-in).
 RT_PRIORITY_ENV = 'SOFT_ILC_RT_PRIORITY'
 #: Longest wait of one spin of the fast-path executor (s): how soon close() is seen.
 SPIN_TIMEOUT = 0.1
 
 
-def set_fifo_priority(priority: int | None = None) -> int:
-    """
-    Give the calling thread ``SCHED_FIFO`` priority ``priority`` (default: the environment's).
-
-    ``priority`` None reads :data:`RT_PRIORITY_ENV`; unset, empty, 0 or not an integer in
-    1..99 leaves the thread as it is.  Returns the priority set (0: none, also when the system
-    refuses it: no CAP_SYS_NICE, no RT scheduler).
-    """
-    if priority is None:
-        text = os.environ.get(RT_PRIORITY_ENV, '').strip()
-        try:
-            priority = int(text) if text else 0
-        except ValueError:
-            return 0
-    if not 1 <= int(priority) <= 99 or not hasattr(os, 'sched_setscheduler'):
-        return 0
+def env_priority() -> int:
+    """Return :data:`RT_PRIORITY_ENV` as a priority 0..99 (unset, empty, not such an int: 0)."""
+    text = os.environ.get(RT_PRIORITY_ENV, '').strip()
     try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(priority)))
-    except (OSError, ValueError):
+        priority = int(text) if text else 0
+    except ValueError:
         return 0
-    return int(priority)
+    return priority if 0 <= priority <= PRIORITY_MAX else 0
+
+
+def owner_priority(owner: Node) -> int:
+    """Return the owner's ``realtime_priority`` parameter, else :func:`env_priority`."""
+    value = 0
+    if owner.has_parameter('realtime_priority'):
+        value = int(owner.get_parameter('realtime_priority').value or 0)
+    return value or env_priority()
 
 
 class SideWork:
@@ -192,10 +191,20 @@ class FastPath:
         self.node.create_subscription(msg_type, topic, callback, qos)
         self.executor = executor_factory(context=owner.context)
         self.executor.add_node(self.node)
-        self.rt_priority = 0
+        self._priority = owner_priority(owner)
+        self._log = owner.get_logger()
+        #: what the priority request obtained (set by the fast-path thread at its start)
+        self.realtime: RealtimeResult | None = None
+        self._started = threading.Event()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._spin, name='ilc-fast-path', daemon=True)
         self._thread.start()
+        self._started.wait(2.0)
+
+    @property
+    def rt_priority(self) -> int:
+        """The SCHED_FIFO priority of the fast-path thread (0: normal scheduling)."""
+        return self.realtime.priority if self.realtime is not None else 0
 
     def _move_clock(self, owner: Node) -> None:
         """
@@ -218,7 +227,10 @@ class FastPath:
     def _spin(self) -> None:
         # spin_once in a loop: EventsExecutor.spin() outside the main thread delivers nothing and
         # its shutdown() never returns (measured with rclpy 7.1)
-        self.rt_priority = set_fifo_priority()
+        self.realtime = rt = make_realtime(self._priority)
+        self._started.set()
+        if rt.requested:
+            (self._log.info if rt.ok else self._log.warning)(rt.text())
         try:
             while not self._stop.is_set() and self.node.context.ok():
                 self.executor.spin_once(timeout_sec=SPIN_TIMEOUT)

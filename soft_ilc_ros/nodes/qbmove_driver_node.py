@@ -75,6 +75,16 @@ GIL while the DataWriter sends, so the publisher thread (and the diagnostics tim
 publishing thread, never the bus loop.  The participant starts without Fast DDS's
 shared-memory transport, whose port health check can block a send 0.33 s when a peer joins
 (:func:`~soft_ilc_ros.nodes.ros_common.configure_dds_transport`).
+
+Real-time priority: ``realtime_priority`` N (read-only; default 0 = normal scheduling; 50, as
+ros2_control's ``thread_priority``, in config/hardware/qbmove_hardware.yaml) puts the bus loop
+thread at ``SCHED_FIFO`` N, the process's other threads at ``SCHED_FIFO`` 1, locks the memory and
+freezes the collector's heap (:func:`soft_ilc_ros.realtime.make_realtime`); refused (no
+CAP_SYS_NICE): one warning, normal scheduling.  The loop status reports it
+(``realtime_policy``, ``realtime_priority``, ``realtime_error``, ``memory_locked``).  A serial
+adapter's (or the emulator's pty's) data reaches the loop through the kernel's unbound kworkers,
+which run at normal priority: on a loaded machine they, not the loop, bound the worst period
+(bench/bench_peer_kill.py ``--kernel-threads-fifo``).
 """
 from __future__ import annotations
 

@@ -70,6 +70,15 @@ published the same way.  ``main`` lowers the process's nice value by ``DRIVER_NI
 allowed (as qbmove_driver), and the participant starts without Fast DDS's shared-memory
 transport, whose port health check can block a send 0.33 s when a peer joins
 (:func:`~soft_ilc_ros.nodes.ros_common.configure_dds_transport`).
+
+Real-time priority: ``realtime_priority`` N > 0 (read-only, default 0; ``loop_mode: thread``)
+puts the loop thread at ``SCHED_FIFO`` N, the process's other threads at ``SCHED_FIFO`` 1 (GIL
+holders and middleware: the GIL has no priority inheritance), locks the memory and freezes the
+collector's heap (:func:`soft_ilc_ros.realtime.make_realtime`).  Refused (no CAP_SYS_NICE): one
+warning, normal scheduling.  ``~/timing`` reports what was obtained (``realtime_policy``,
+``realtime_priority``, ``realtime_error``...).  The default is 0 because this is a simulation
+that may share its machine: a robot model slower than the period would hold a CPU at real-time
+priority.
 """
 from __future__ import annotations
 
@@ -96,6 +105,7 @@ from soft_ilc_ros.nodes.ros_common import (
 )
 from soft_ilc_ros.params.configs import SimDriverConfig
 from soft_ilc_ros.params.schema import SIM_DRIVER_NODE, SIM_DRIVER_SCHEMA, validate_params
+from soft_ilc_ros.realtime import make_realtime, RealtimeResult
 from std_msgs.msg import String
 
 NODE_NAME = 'sim_driver'
@@ -189,6 +199,9 @@ class SimDriverNode(Node):
         self.cycles = 0                  # control cycles since the start
         self._outbox = LatestPublisher(self._publish_state, name='sim_driver_publisher',
                                        on_error=self._on_publish_error)
+        #: what realtime_priority obtained for the loop thread (set by the thread at its start)
+        self.realtime: RealtimeResult | None = None
+        self._realtime_ready = threading.Event()
         # publish a first state at once (latches the hold position)
         self._tick(time.monotonic())
         if cfg.loop_mode == 'thread':
@@ -197,6 +210,7 @@ class SimDriverNode(Node):
             sys.setswitchinterval(min(sys.getswitchinterval(), 0.1 * self._period))
             self._thread = threading.Thread(target=self._loop, name='sim_driver_loop', daemon=True)
             self._thread.start()
+            self._realtime_ready.wait(2.0)
         else:
             self._timer = self.create_timer(self._period, lambda: self._tick(time.monotonic()))
         self.get_logger().info(
@@ -266,6 +280,11 @@ class SimDriverNode(Node):
 
     # --- control cycle ------------------------------------------------------------------------
     def _loop(self) -> None:
+        self.realtime = make_realtime(int(self.config.params.get('realtime_priority', 0)))
+        self._realtime_ready.set()
+        if self.realtime.requested:
+            log = self.get_logger().info if self.realtime.ok else self.get_logger().warning
+            log(self.realtime.text())
         period = self._period
         deadline = time.monotonic()
         while not self._stop.is_set():
@@ -372,6 +391,8 @@ class SimDriverNode(Node):
             report['rejected_commands'] = self.core.rejected_count
             report['target_rate_hz'] = 1.0 / self._period
             report['loop_mode'] = self.config.loop_mode
+            if self.realtime is not None:
+                report.update(self.realtime.as_dict())
             pub = self._outbox.stats()
             report.update(publish_dropped=pub['dropped'], publish_errors=pub['errors'],
                           publish_max_ms=pub['max_publish_time'] * 1e3)

@@ -60,6 +60,7 @@ __all__ = [
     'ParamSpec', 'CONTROLLER_SCHEMA', 'ROBOT_SCHEMA', 'SIM_DRIVER_SCHEMA', 'SCHEMAS',
     'CONTROLLER_NODE', 'SIM_DRIVER_NODE', 'ROS_TYPE_IDS', 'descriptor_fields', 'check_ros_value',
     'check_element', 'check_value', 'check_unknown', 'validate_params',
+    'REALTIME_PRIORITY_MAX', 'realtime_priority_spec',
 ]
 
 CONTROLLER_NODE = 'controller'
@@ -173,6 +174,26 @@ _PI2 = 2 * math.pi
 _R_MAX = 15000 * 2 * math.pi / 32768
 #: Suffix of the description of a parameter that may be set while the node runs.
 _NEXT = ' (settable at run time: takes effect at the next trial)'
+
+#: Highest SCHED_FIFO priority (Linux).
+REALTIME_PRIORITY_MAX = 99
+
+
+def realtime_priority_spec(default: int, thread: str) -> ParamSpec:
+    """
+    Return the ``realtime_priority`` parameter of a node whose ``thread`` keeps a period.
+
+    One definition for the drivers and the controller (as ros2_control's ``thread_priority``):
+    0 = normal scheduling, 1..99 = ``SCHED_FIFO`` priority of that thread only, with the
+    process's memory locked; refused by the system (no CAP_SYS_NICE / rtprio limit): one
+    warning, normal scheduling, and the reports say so
+    (:func:`soft_ilc_ros.realtime.make_realtime`).
+    """
+    return ParamSpec('realtime_priority', 'integer', default,
+                     f'SCHED_FIFO priority of the {thread} (1-99, memory locked too; '
+                     '0 = normal scheduling); where not permitted: a warning and normal '
+                     'scheduling', min=0, max=REALTIME_PRIORITY_MAX, read_only=True)
+
 
 #: Parameters of the ILC controller node (section ``controller``).
 CONTROLLER_SCHEMA: tuple[ParamSpec, ...] = (
@@ -365,6 +386,8 @@ CONTROLLER_SCHEMA: tuple[ParamSpec, ...] = (
        "'events' = an EventsExecutor thread on the internal node <name>_loop (the fast path; "
        'reference/feedforward/feedback and bag records are published by a side thread)',
        choices=('single_threaded', 'events'), read_only=True),
+    realtime_priority_spec(0, 'thread that steps the trial (executor events: the fast-path '
+                              'thread; step_mode thread: the trial thread)'),
     # baseline controller (Experiment 1, impact)
     _p('baseline', 'string', 'ilc',
        "Controller: 'ilc' or the paper's high-gain PII feedback (28) as a baseline",
@@ -528,6 +551,7 @@ SIM_DRIVER_SCHEMA: tuple[ParamSpec, ...] = (
        choices=('thread', 'timer'), read_only=True),
     _p('timing_report_period', 'double', 1.0, 'Period of the ~/timing report (s); 0 = off',
        min=0.0, max=3600.0),
+    realtime_priority_spec(0, "driver's cycle thread (loop_mode thread)"),
 ) + tuple(dataclasses.replace(s, name='robot.' + s.name) for s in ROBOT_SCHEMA
           if s.name != 'n_joints')
 

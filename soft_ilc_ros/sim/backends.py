@@ -34,6 +34,9 @@ Choose the physics of a simulated robot: the planar-chain simulator or MuJoCo.
 (:class:`~soft_ilc_ros.sim.mujoco_robot.DeltaConfig`, presets ``qbdelta`` and ``qbdelta_exp4``)
 exists only on MuJoCo.  Both backends have the interface of
 :class:`~soft_ilc_ros.sim.robot.SimulatedRobot`; MuJoCo is imported only when used.
+:func:`make_simulated_robot` builds the robot of ``sim_driver``, ``soft-ilc simulate`` /
+``teach --sim`` and the firmware emulator's ``--robot PRESET`` (one device per joint: the
+qbdelta's actuators A1-A3).
 """
 from __future__ import annotations
 

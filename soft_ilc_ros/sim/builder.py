@@ -77,8 +77,8 @@ def _as_int(name: str, v: Any) -> int:
 
 #: robot.* keys that apply to the qbdelta presets (DeltaConfig fields of the same meaning).
 _DELTA_KEYS = ('gravity', 'g', 'damping', 'coulomb', 'coulomb_velocity', 'servo_time_constant',
-               'servo_velocity_limit', 'position_limits', 'd_max', 'quantization', 'noise_std',
-               'seed', 'sim_dt', 'motor_torque_constant')
+               'servo_velocity_limit', 'motor_current_limit', 'position_limits', 'd_max',
+               'quantization', 'noise_std', 'seed', 'sim_dt', 'motor_torque_constant')
 
 
 def _delta_from_flat(base, flat: dict, backend: str, pre: str):

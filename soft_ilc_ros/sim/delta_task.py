@@ -70,7 +70,7 @@ from typing import Sequence
 import numpy as np
 
 from soft_ilc_ros.model.delta import inverse_kinematics, QBDELTA
-from soft_ilc_ros.sim.config import QBMOVE_TICK
+from soft_ilc_ros.sim.config import QBMOVE_CURRENT_LIMIT, QBMOVE_ENCODER_RESOLUTION
 from soft_ilc_ros.sim.mujoco_robot import DeltaConfig, MujocoObstacle, PLATE_HALF_HEIGHT
 
 __all__ = ['Exp4Task', 'EXP4', 'evaluate_task', 'exp4_robot', 'write_task_files']
@@ -204,6 +204,24 @@ class Exp4Task:
         return np.column_stack([self._x_of_s(s), self._y_of_s(s),
                                 self.z_work + self.jump_height * bump])
 
+    def hand_path(self, h: float = 1e-4):
+        """
+        Return the demonstration as a scripted hand's end-effector path ``path(t) -> (p, pd)``.
+
+        ``p`` (3,) is :meth:`path` (plate centre, m) and ``pd`` its central difference over
+        ``h`` s (exactly 0 at rest); ``path.duration`` is :attr:`duration`.  Turned into joint
+        space by :func:`~soft_ilc_ros.experiment.teach.cartesian_path` with the Delta IK, it is
+        the hand of ``soft-ilc teach`` on the Exp. 4 scene.
+        """
+        def path(t: float):
+            p = self.path(t)[0]
+            if t <= self.hold_start or t >= self.hold_start + self.move_time:
+                return p, np.zeros(3)
+            return p, (self.path(t + h)[0] - self.path(t - h)[0]) / (2.0 * h)
+
+        path.duration = self.duration
+        return path
+
     def joint_samples(self, rate: float = 100.0) -> tuple:
         """Return ``t, q`` (N,), (N, 3): the demonstration sampled and solved by the IK."""
         n = int(round(self.duration * rate))
@@ -226,11 +244,15 @@ def exp4_robot(task: Exp4Task = EXP4, obstacles: bool = True, **kw) -> DeltaConf
     """
     Return the qbdelta of Experiment 4: the lab imperfections of the serial presets, the tool.
 
-    10 ms motor servo lag, 8 rad/s motor speed limit, 12-bit encoders (pi/16384), Coulomb
-    friction 0.004 N m, damping 0.014 N m s/rad; ``kw`` overrides DeltaConfig fields.
+    As the serial lab presets: 10 ms motor servo lag, 8 rad/s motor speed limit, the 12-bit
+    AS5045 encoders on the shaft and both motors (``QBMOVE_ENCODER_RESOLUTION`` = 2 pi / 4096 rad
+    per count), the firmware's motor current limit (``QBMOVE_CURRENT_LIMIT`` = 1.5 A: 0.9 N m per
+    motor, a motor pushing an obstacle stalls there); Coulomb friction 0.004 N m, damping
+    0.014 N m s/rad; ``kw`` overrides DeltaConfig fields.
     """
     args = {'servo_time_constant': 0.01, 'servo_velocity_limit': 8.0,
-            'quantization': QBMOVE_TICK, 'damping': (0.014,), 'coulomb': (0.004,),
+            'quantization': QBMOVE_ENCODER_RESOLUTION, 'motor_current_limit': QBMOVE_CURRENT_LIMIT,
+            'damping': (0.014,), 'coulomb': (0.004,),
             'base_height': task.base_height, 'tool_length': task.tool_length,
             'tool_radius': task.tool_radius, 'obstacles': task.obstacles() if obstacles else (),
             'task': task if obstacles else None, 'name': 'qbdelta_exp4'}

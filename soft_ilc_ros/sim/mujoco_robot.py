@@ -89,8 +89,8 @@ __all__ = ['DeltaConfig', 'MujocoObstacle', 'MujocoRobot', 'delta_mjcf', 'mjcf',
 #: :data:`~soft_ilc_ros.params.schema.ROBOT_SCHEMA` (with ``gravity``; the ones depending on others
 #: by :func:`~soft_ilc_ros.sim.config.check_actuation`).
 DELTA_SPEC_FIELDS = ('g', 'damping', 'coulomb', 'coulomb_velocity', 'servo_time_constant',
-                     'servo_velocity_limit', 'quantization', 'noise_std', 'sim_dt',
-                     'motor_torque_constant')
+                     'servo_velocity_limit', 'motor_current_limit', 'quantization', 'noise_std',
+                     'sim_dt', 'motor_torque_constant')
 
 #: Smallest mass / inertia given to a MuJoCo body that the configuration makes massless.
 _EPS_INERTIA = 1e-9
@@ -172,7 +172,8 @@ class DeltaConfig:
     gravity, g : bool, float
         Gravity along ``-z`` on/off and its magnitude (m/s^2).
     damping, coulomb, coulomb_velocity, springs, servo_time_constant, servo_velocity_limit,
-    position_limits, d_max, quantization, noise_std, seed, sim_dt, motor_torque_constant
+    motor_current_limit, position_limits, d_max, quantization, noise_std, seed, sim_dt,
+    motor_torque_constant
         As in :class:`~soft_ilc_ros.sim.config.RobotConfig`.
     loop_timeconst : float or None
         MuJoCo ``solref`` time constant of the loop-closure constraints (s, >= 2 sim_dt);
@@ -206,6 +207,7 @@ class DeltaConfig:
     springs: Any = field(default_factory=lambda: (QbmoveSpring(),))
     servo_time_constant: float = 0.0
     servo_velocity_limit: float = 0.0
+    motor_current_limit: float = 0.0
     position_limits: Sequence[float] = (-QBMOVE_POSITION_LIMIT, QBMOVE_POSITION_LIMIT)
     d_max: float = QBMOVE_D_MAX
     quantization: float = 0.0

@@ -71,11 +71,14 @@ def _params(tmp_path) -> Path:
                  'abort_error': 1.0,
                  # Q = diag(1, 0.001), not the paper's diag(1, 0.01): delta (9)/(10) and K_pon
                  # depend on Q11 / R only (0.557 N m/rad either way); Q22 sets the velocity gain
-                 # K_don, 0.057 s with 0.01, whose loop-delay margin on the MuJoCo Delta is under
-                 # 3 control periods (offline, 3 samples of command delay: a growing 7 Hz
-                 # oscillation of joints 1 and 3 while settling at qhat(0)), while this ROS loop
-                 # on a loaded 2-core machine measures 3-6 periods (p50, reply 'timing').
-                 # 0.001 (K_don 0.024 s) holds up to ~6 periods and learns as fast offline.
+                 # K_don, 0.057 s with 0.01, 0.024 s with 0.001, and so the loop-delay margin,
+                 # while this ROS loop on a loaded 2-core machine measures 1-14 periods of
+                 # command delay (p50, reply 'timing').  Offline (bench/bench_exp4_delay_margin.py,
+                 # 12-bit encoders, 1.5 A motor current limit), E of trials 1 -> 4 at a mean delay
+                 # of 4 / 6 / 8 periods: 0.01 0.147 -> 0.052 / 0.153 -> 0.094 / 0.177 -> 0.154;
+                 # 0.001 0.139 -> 0.042 / 0.141 -> 0.043 / 0.150 -> 0.089 (without the current
+                 # limit 0.01 went unstable from 3 periods: a growing 7 Hz oscillation of joints 1
+                 # and 3 while settling at qhat(0)).
                  'Q': [1.0, 0.001],
                  # the fast path: the command is published in the joint_states callback (the
                  # single-threaded executor's measured delay is 7-50 periods under load)

@@ -42,13 +42,12 @@ import subprocess
 import time
 
 import pytest
-from soft_ilc_ros.qbmove.emulator import FirstOrderPlant, QbmoveEmulator, serve_pty
+from soft_ilc_ros.qbmove.emulator import FirstOrderPlant
 import yaml
 
 pytestmark = pytest.mark.e2e
 
 DRIVER = 'soft_ilc_ros.nodes.qbmove_driver_node'
-EMULATOR = 'soft_ilc_ros.qbmove.emulator'
 CONTROLLER = 'soft_ilc_ros.nodes.controller_node'
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -65,20 +64,6 @@ def wait_for(pred, timeout, period=0.05):
             return True
         time.sleep(period)
     return bool(pred())
-
-
-@pytest.fixture
-def pty_emulator(tmp_path):
-    servers = []
-
-    def start(ids, plant):
-        emu = QbmoveEmulator(ids=ids, plant=plant)
-        link = str(tmp_path / 'ttyQB0')
-        servers.append(serve_pty(emu, link))
-        return emu, link
-    yield start
-    for s in servers:
-        s.stop()
 
 
 @pytest.fixture
@@ -129,7 +114,7 @@ FAULTS_AFTER = 5.0
 @pytest.mark.slow
 @pytest.mark.parametrize('n, drop', [(1, 0.0), (3, 0.0), (3, 0.05)],
                          ids=['1dof', '3dof', '3dof-5pct-dropped'])
-def test_full_stack_learns_shortened_exp2(procs, tmp_path, n, drop):
+def test_full_stack_learns_shortened_exp2(procs, qbmove_emulator, tmp_path, n, drop):
     """
     Run controller + qbmove_driver + emulator (n devices on one pty, the Exp 2 arm), 5 trials.
 
@@ -148,14 +133,9 @@ def test_full_stack_learns_shortened_exp2(procs, tmp_path, n, drop):
 
     ids = tuple(range(1, n + 1))
     q0 = [(-1) ** i * math.pi / 12 for i in ids]                     # qhat(0) of (29)
-    link, ready = tmp_path / 'ttyQB0', tmp_path / 'emulator.ready'
     faults = ['--drop', str(drop), '--seed', '3', '--faults-after', str(FAULTS_AFTER)] \
         if drop else []
-    emulator = procs('emulator', _cmd('qbmove_emulator', EMULATOR) + [
-        '--ids', *map(str, ids), '--robot', f'exp2_{n}dof', '--q0', *map(repr, q0), '--min-step',
-        '0.002', '--link', str(link), '--ready-file', str(ready), *faults],
-                     preexec_fn=raise_priority_preexec())
-    assert wait_for(ready.exists, 30.0), (tmp_path / 'emulator.log').read_text()
+    emulator, link = qbmove_emulator(ids, f'exp2_{n}dof', q0=q0, extra=faults)
     doc = yaml.safe_load((ROOT / 'config' / f'paper_exp2_{n}dof.yaml').read_text())
     # 'controller' or '/**/controller'
     section = next(v for key, v in doc.items() if key.split('/')[-1] == 'controller')

@@ -210,8 +210,9 @@ def call_apart(nodes, gap):
 
 
 @pytest.mark.xfail(strict=False, reason=(
-    'known defect, issue 12 open: in 2 of 3 clean-clone CI runs a trial aborted on a ~0.33 s'
-    ' driver joint_states stall while service clients joined and left (see the closing note)'))
+    'issue 12 open: E(5) of two synchronized processes not reliably within 10 % of one process'
+    ' on a loaded 2-core machine: with three loop processes more commands act a cycle later'
+    ' than predicted (mispredicted samples), in every trial k <= 5 (see the closing note)'))
 def test_two_synchronized_controllers_start_together_learn_like_one_and_abort_together(
         procs, ros_domain, tmp_path):
     # reference: ONE controller process of both joints
@@ -264,13 +265,6 @@ def test_two_synchronized_controllers_start_together_learn_like_one_and_abort_to
                 t.join(120)
             if attempt or not starved(replies):    # a stalled driver: the same k once more
                 break
-        gaps = [r.get('reason', '') for _, r in replies.values()
-                if 'joint states have a gap' in (r.get('reason') or '')]
-        if gaps:
-            # Known defect (issue 10/12, open): when service clients join and leave, the
-            # driver's joint_states publication can block ~0.33 s inside Fast DDS; the trial
-            # is aborted safely, but the rest of this test cannot run.
-            pytest.xfail(f'driver joint_states stalled in trial {k}: {gaps[0]}')
         for node, (ok, r) in replies.items():
             assert ok and r['k'] == k, (node, r)
         stamps = {n: first_stamps(r, n) for n, (_, r) in replies.items()}

@@ -42,7 +42,6 @@ import math
 from pathlib import Path
 import subprocess
 import sys
-import time
 
 import pytest
 from soft_ilc_ros.experiment.identify import true_model
@@ -64,15 +63,6 @@ def _cmd(executable, module):
     return node_command(executable, module)
 
 
-def wait_for(pred, timeout, period=0.05):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(period)
-    return bool(pred())
-
-
 @pytest.fixture
 def procs(ros_domain, tmp_path):
     running = []
@@ -91,17 +81,12 @@ def procs(ros_domain, tmp_path):
 
 @pytest.mark.flaky(reruns=1, reruns_delay=2)   # real-time over DDS on a shared machine: one rerun
 @pytest.mark.parametrize('case', sorted(CASES))
-def test_identify_over_emulated_hardware(procs, tmp_path, case):
+def test_identify_over_emulated_hardware(procs, qbmove_emulator, tmp_path, case):
     from soft_ilc_ros.processes import raise_priority_preexec
     config, preset, q0 = CASES[case]
     n = len(q0)
     ids = tuple(range(1, n + 1))
-    link, ready = tmp_path / 'ttyQB0', tmp_path / 'emulator.ready'
-    procs('emulator', _cmd('qbmove_emulator', 'soft_ilc_ros.qbmove.emulator') + [
-        '--ids', *map(str, ids), '--robot', preset, '--q0', *map(repr, q0), '--min-step',
-        '0.002', '--link', str(link), '--ready-file', str(ready)],
-        preexec_fn=raise_priority_preexec())
-    assert wait_for(ready.exists, 30.0), (tmp_path / 'emulator.log').read_text()
+    _, link = qbmove_emulator(ids, preset, q0=q0)
     doc = yaml.safe_load((ROOT / 'config' / config).read_text())
     section = next(v for key, v in doc.items() if key.split('/')[-1] == 'controller')
     section['ros__parameters'].update(homing_time=1.0, settle_time=0.5, state_timeout=1.0,

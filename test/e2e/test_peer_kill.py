@@ -59,7 +59,7 @@ import threading
 import time
 
 import pytest
-from soft_ilc_ros.processes import node_command, raise_priority_preexec, stop_process
+from soft_ilc_ros.processes import node_command, stop_process
 
 pytestmark = pytest.mark.e2e
 
@@ -183,17 +183,12 @@ def procs(ros_domain, tmp_path):
         log.close()
 
 
-def start_driver(kind: str, procs, tmp_path: Path) -> subprocess.Popen:
+def start_driver(kind: str, procs, qbmove_emulator) -> subprocess.Popen:
     if kind == 'sim':
         return procs('driver', node_command('sim_driver', 'soft_ilc_ros.nodes.sim_driver_node') + [
             '--ros-args', '-p', 'joints:=[qbmove1, qbmove2, qbmove3]', '-p', f'rate:={RATE}',
             '-p', 'timing_report_period:=0.25', '-p', 'command_timeout:=60.0'])
-    link, ready = tmp_path / 'ttyQB0', tmp_path / 'emulator.ready'
-    procs('emulator', node_command('qbmove_emulator', 'soft_ilc_ros.qbmove.emulator') + [
-        '--ids', '1', '2', '3', '--robot', 'exp2_3dof', '--min-step', '0.002', '--link',
-        str(link), '--ready-file', str(ready)],
-        preexec_fn=raise_priority_preexec())          # it stands for hardware
-    assert wait_for(ready.exists, 30.0), (tmp_path / 'emulator.log').read_text()
+    _, link = qbmove_emulator((1, 2, 3), 'exp2_3dof')
     return procs('driver', node_command('qbmove_driver', 'soft_ilc_ros.nodes.qbmove_driver_node')
                  + ['--ros-args', '-p', f'serial_port:={link}', '-p', 'device_ids:=[1, 2, 3]',
                     '-p', 'autostart:=true', '-p', f'rate:={RATE}', '-p', 'timeout:=0.02',
@@ -202,8 +197,9 @@ def start_driver(kind: str, procs, tmp_path: Path) -> subprocess.Popen:
 
 @pytest.mark.flaky(reruns=1, reruns_delay=2)   # real-time over DDS on a shared machine: one rerun
 @pytest.mark.parametrize('kind', ['sim', 'qbmove'])
-def test_peers_sigkilled_while_subscribed_do_not_stall_the_driver(kind, procs, tmp_path):
-    driver = start_driver(kind, procs, tmp_path)
+def test_peers_sigkilled_while_subscribed_do_not_stall_the_driver(
+        kind, procs, qbmove_emulator, tmp_path):
+    driver = start_driver(kind, procs, qbmove_emulator)
     log = tmp_path / 'driver.log'
     monitor = Monitor()
     try:

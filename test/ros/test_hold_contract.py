@@ -49,7 +49,7 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from soft_ilc_ros.nodes.qbmove_driver_node import QbmoveDriverNode
 from soft_ilc_ros.nodes.sim_driver_node import SimDriverNode
-from soft_ilc_ros.qbmove.emulator import QbmoveEmulator, serve_pty, SimRobotPlant
+from soft_ilc_ros.qbmove.emulator import SimRobotPlant
 from soft_ilc_ros.sim.presets import robot_preset
 from soft_ilc_ros.sim.robot import SimulatedRobot
 
@@ -85,11 +85,10 @@ def truth(robot, lock=None):
 class Rig:
     """One driver (kind ``sim_driver`` or ``qbmove_driver``) plus a probe node in one context."""
 
-    def __init__(self, kind, tmp_path):
+    def __init__(self, kind, pty_emulator):
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx)
         self.executor = SingleThreadedExecutor(context=self.ctx)
-        self.server = None
         self.lock = None
         if kind == 'sim_driver':
             # the state before the driver exists: the same preset at rest at Q0
@@ -103,12 +102,11 @@ class Rig:
             self.robot = self.driver.robot
         else:
             robot = SimulatedRobot(robot_preset(PRESET))
-            emu = QbmoveEmulator(ids=(1,), plant=SimRobotPlant(robot, q0=[Q0]))
-            self.server = serve_pty(emu, str(tmp_path / 'ttyQB0'))
+            emu, link = pty_emulator((1,), SimRobotPlant(robot, q0=[Q0]))
             self.robot, self.lock = robot, emu.lock
             self.before_activation = truth(robot, self.lock)
             self.driver = QbmoveDriverNode(context=self.ctx, parameter_overrides=[
-                Parameter('serial_port', value=str(tmp_path / 'ttyQB0')),
+                Parameter('serial_port', value=link),
                 Parameter('device_ids', value=[1]), Parameter('rate', value=100.0),
                 Parameter('timeout', value=0.02), Parameter('autostart', value=True),
                 Parameter('command_timeout', value=COMMAND_TIMEOUT)])
@@ -149,14 +147,12 @@ class Rig:
         self.driver.destroy_node()
         self.probe.destroy_node()
         rclpy.try_shutdown(context=self.ctx)
-        self.thread.join(timeout=5.0)
-        if self.server is not None:
-            self.server.stop()
+        self.thread.join(timeout=5.0)        # the pty server stops after (pty_emulator)
 
 
 @pytest.fixture(params=['sim_driver', 'qbmove_driver'])
-def rig(request, ros_domain, tmp_path):
-    r = Rig(request.param, tmp_path)
+def rig(request, ros_domain, pty_emulator):
+    r = Rig(request.param, pty_emulator)
     yield r
     r.close()
 

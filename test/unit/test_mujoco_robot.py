@@ -35,8 +35,8 @@ import pytest
 
 from soft_ilc_ros.errors import ConfigError, SimulationError, SoftIlcError
 from soft_ilc_ros.model.delta import forward_kinematics, jacobian
-from soft_ilc_ros.sim import QBMOVE_TICK, robot_preset, SimulatedRobot
-from soft_ilc_ros.sim.config import QBMOVE_ENCODER_RESOLUTION
+from soft_ilc_ros.sim import robot_preset, SimulatedRobot
+from soft_ilc_ros.sim.config import QBMOVE_CURRENT_LIMIT, QBMOVE_ENCODER_RESOLUTION
 from soft_ilc_ros.sim.mujoco_robot import DeltaConfig, MujocoObstacle, MujocoRobot
 
 CONTROL_DT = 0.002          # the 500 Hz command period of the drivers
@@ -202,7 +202,8 @@ def test_delta_holds_still_after_reset():
 
 
 def test_delta_moves_as_commanded():
-    rb = _delta(servo_time_constant=0.01, servo_velocity_limit=8.0, quantization=QBMOVE_TICK)
+    rb = _delta(servo_time_constant=0.01, servo_velocity_limit=8.0,
+                quantization=QBMOVE_ENCODER_RESOLUTION)
     rb.reset([0.5, 0.5, 0.5], d=[0.4, 0.4, 0.4])
     r0 = rb.r
     # lower arm 1, raise arm 2: the plate moves and settles near the new static equilibrium
@@ -211,8 +212,58 @@ def test_delta_moves_as_commanded():
     assert rb.q[0] > 0.6 and rb.q[1] < 0.4
     assert np.abs(rb.qd).max() < 0.05
     m = rb.measure()
-    assert np.allclose(m.q / QBMOVE_TICK, np.round(m.q / QBMOVE_TICK), atol=1e-9)
+    count = QBMOVE_ENCODER_RESOLUTION                      # 12 bits on the shaft and the motors
+    for x in (m.q, m.theta1, m.theta2):
+        assert np.allclose(x / count, np.round(x / count), atol=1e-9)
     assert rb.theta1 == pytest.approx(r0 + [0.6, 0.2, 0.4], abs=1e-9)
+
+
+@pytest.mark.parametrize('preset', ['qbdelta', 'qbdelta_exp4'])
+def test_delta_presets_have_the_lab_imperfections(preset):
+    # as every serial lab preset (issue 11): 2 pi / 4096 rad per count on shaft and motors, the
+    # servo lag and speed, the firmware's 1.5 A motor current limit (0.9 N m per motor)
+    cfg = robot_preset(preset)
+    assert cfg.quantization == QBMOVE_ENCODER_RESOLUTION
+    assert cfg.servo_time_constant == 0.01 and cfg.servo_velocity_limit == 8.0
+    assert cfg.motor_current_limit == QBMOVE_CURRENT_LIMIT
+    assert MujocoRobot(cfg).motor_torque_limit() == pytest.approx(0.9)
+    # robot.* parameters override them (0 = unlimited), validated like the serial presets'
+    from soft_ilc_ros.sim import robot_config_from_dict
+    over = robot_config_from_dict({'preset': preset, 'backend': 'mujoco',
+                                   'motor_current_limit': 0.0, 'quantization': 0.0})
+    assert over.motor_current_limit == 0.0 and over.quantization == 0.0
+    with pytest.raises(ConfigError, match='robot.motor_current_limit'):
+        robot_config_from_dict({'preset': preset, 'backend': 'mujoco',
+                                'motor_current_limit': -1.0})
+
+
+def test_delta_motor_pushing_an_obstacle_stalls_at_the_current_limit():
+    # the tool just over O2's top, all arms commanded 1 rad down: with the 1.5 A limit each motor
+    # stays within phi_max of its shaft (0.9 N m on its half of the spring), so the impact on O2
+    # is a fraction of what unlimited motors drive into it
+    from soft_ilc_ros.model.delta import inverse_kinematics
+    from soft_ilc_ros.sim.delta_task import EXP4
+    over = EXP4.T2.copy()
+    over[1] = EXP4.y_O2
+    q = inverse_kinematics(over + [0.0, 0.0, 0.012], robot_preset('qbdelta').geometry)
+    peak, worst, phi_max = {}, {}, None
+    for limit in (QBMOVE_CURRENT_LIMIT, 0.0):
+        rb = MujocoRobot(dataclasses.replace(robot_preset('qbdelta_exp4'),
+                                             motor_current_limit=limit))
+        rb.reset(q, d=[0.3] * 3)
+        rb.set_command(rb.r - 1.0, [0.3] * 3)
+        peak[limit] = worst[limit] = 0.0
+        for _ in range(100):
+            rb.advance(0.01)
+            phi = np.r_[rb.theta1, rb.theta2] - np.r_[rb.q, rb.q]
+            worst[limit] = max(worst[limit], float(np.max(np.abs(phi))))
+            peak[limit] = max(peak[limit], rb.obstacle_forces()['O2'])
+        if limit:
+            phi_max = float(rb.motor_deflection_limit()[0])          # 0.625 rad
+    # the bound is enforced after each servo step; the shaft moves on within the 1 ms step (a few
+    # mrad at the impact)
+    assert worst[QBMOVE_CURRENT_LIMIT] <= phi_max + 5e-3 and worst[0.0] > 1.5 * phi_max, worst
+    assert 0.0 < peak[QBMOVE_CURRENT_LIMIT] < 0.5 * peak[0.0], peak
 
 
 def test_delta_contact_with_an_obstacle():

@@ -43,7 +43,7 @@ from .plants import default_plant, Plant, SimRobotPlant, SteppedPlant
 from .servers import serve_can, serve_pty
 from ..errors import QbmoveConnectionError
 
-__all__ = ['main']
+__all__ = ['cli_plant', 'main', 'parser']
 
 
 def _cli_plant(args) -> Plant | None:
@@ -61,10 +61,11 @@ def _cli_plant(args) -> Plant | None:
         if args.plant == 'first-order':
             raise ConfigError(f'--robot {args.robot}: simulates the robot, incompatible with '
                               '--plant first-order')
+        from soft_ilc_ros.sim.backends import make_simulated_robot
         from soft_ilc_ros.sim.presets import robot_preset
-        from soft_ilc_ros.sim.robot import SimulatedRobot
         config = robot_preset(args.robot)
-        robot = SimulatedRobot(config)
+        # a serial preset on the planar chain, the qbdelta (qbdelta, qbdelta_exp4) on MuJoCo
+        robot = make_simulated_robot(config)
         if robot.n_joints != len(ids):
             raise ConfigError(f'--ids: preset {args.robot!r} has {robot.n_joints} joint(s), one '
                               f'device each; got {len(ids)} ids {ids}')
@@ -75,6 +76,61 @@ def _cli_plant(args) -> Plant | None:
         plant = SteppedPlant(plant if plant is not None else default_plant(len(ids), args.plant),
                              args.min_step)
     return plant
+
+
+def parser() -> argparse.ArgumentParser:
+    """Return the argument parser of ``qbmove_emulator`` (see :func:`main`)."""
+    ap = argparse.ArgumentParser(prog='qbmove_emulator',
+                                 description='qbmove firmware v6 emulator (pty or python-can)')
+    ap.add_argument('--ids', type=int, nargs='+', default=[1],
+                    help='device IDs on the bus (default: 1)')
+    ap.add_argument('--link', default=None,
+                    help='symlink pointing to the pty slave (e.g. /tmp/qbmove_pty)')
+    ap.add_argument('--can', metavar='CHANNEL', default=None,
+                    help='serve on python-can instead of a pty')
+    ap.add_argument('--can-interface', default='virtual',
+                    help='python-can interface (default: virtual)')
+    ap.add_argument('--plant', choices=('auto', 'sim', 'first-order'), default='auto')
+    ap.add_argument('--robot', metavar='PRESET', default=None,
+                    help='simulated robot preset of soft_ilc_ros.sim.presets (e.g. exp2_3dof; '
+                         'qbdelta or qbdelta_exp4: the MuJoCo Delta, 3 devices), one device per '
+                         'joint')
+    ap.add_argument('--q0', type=float, nargs='+', metavar='Q', default=None,
+                    help='initial shaft positions (rad), one per device (with --robot or --plant '
+                         'sim)')
+    ap.add_argument('--min-step', type=float, default=0.0, metavar='S',
+                    help='advance the plant in steps of at least S seconds (SteppedPlant; default '
+                         '0 = every tick)')
+    ap.add_argument('--nice', type=int, default=0, metavar='N',
+                    help='lower the nice value by N at start (needs privileges; a notice if '
+                         'refused)')
+    ap.add_argument('--ready-file', default=None, metavar='PATH',
+                    help='once serving, write the serving path (link, pty slave or CAN '
+                         'interface:channel) to PATH')
+    ap.add_argument('--drop', type=float, default=0.0, help='probability of dropping a reply')
+    ap.add_argument('--corrupt', type=float, default=0.0,
+                    help='probability of corrupting each reply byte')
+    ap.add_argument('--delay', type=float, default=0.0, help='extra delay (s) of delayed replies')
+    ap.add_argument('--delay-prob', type=float, default=0.0,
+                    help='probability of delaying a reply')
+    ap.add_argument('--seed', type=int, default=0)
+    ap.add_argument('--faults-after', type=float, default=0.0, metavar='S',
+                    help='inject the faults only S seconds after start (lets a host configure '
+                         'first)')
+    ap.add_argument('--watchdog-action', choices=('off', 'hold'), default='off',
+                    help="on firmware watchdog expiry: 'off' switches the motors off (the "
+                         "firmware, main.c); 'hold' holds the present motor positions")
+    return ap
+
+
+def cli_plant(argv) -> Plant | None:
+    """
+    Build the plant that ``qbmove_emulator ARGV`` serves (None: the emulator's default).
+
+    The same options and checks as :func:`main` (``--ids``, ``--plant``, ``--robot``, ``--q0``,
+    ``--min-step``); raises ConfigError.
+    """
+    return _cli_plant(parser().parse_args(argv))
 
 
 def _write_ready_file(path: str, text: str) -> None:
@@ -117,8 +173,11 @@ def main(argv=None) -> int:
     ``--faults-after S`` starts the injected faults S seconds after serving (so a host can
     configure first: the 1201-byte parameter list rarely survives a per-byte corruption).
     ``--robot PRESET`` backs the devices with
-    ``SimRobotPlant(SimulatedRobot(robot_preset(PRESET)), q0)`` (one device per joint, ``--q0`` the
-    initial shaft positions in rad); ``--min-step S`` wraps the plant in :class:`SteppedPlant`.
+    ``SimRobotPlant(make_simulated_robot(robot_preset(PRESET)), q0)`` (one device per joint,
+    ``--q0`` the initial shaft positions in rad): a serial preset on the planar chain, the qbdelta
+    presets ``qbdelta`` and ``qbdelta_exp4`` on MuJoCo (three devices, one per actuator A1-A3; by
+    default at rest with the arms horizontal, q = ``joint_offset``); ``--min-step S`` wraps the
+    plant in :class:`SteppedPlant`.
     Prints ``qbmove_emulator: devices ... serving on ...`` when up, then writes the serving path to
     ``--ready-file`` (a stale one is removed at start, ours at exit), and prints
     ``qbmove_emulator: stopped; active devices: [...]`` (IDs with the motors on) on SIGTERM /
@@ -131,46 +190,7 @@ def main(argv=None) -> int:
         on stderr).
 
     """
-    ap = argparse.ArgumentParser(prog='qbmove_emulator',
-                                 description='qbmove firmware v6 emulator (pty or python-can)')
-    ap.add_argument('--ids', type=int, nargs='+', default=[1],
-                    help='device IDs on the bus (default: 1)')
-    ap.add_argument('--link', default=None,
-                    help='symlink pointing to the pty slave (e.g. /tmp/qbmove_pty)')
-    ap.add_argument('--can', metavar='CHANNEL', default=None,
-                    help='serve on python-can instead of a pty')
-    ap.add_argument('--can-interface', default='virtual',
-                    help='python-can interface (default: virtual)')
-    ap.add_argument('--plant', choices=('auto', 'sim', 'first-order'), default='auto')
-    ap.add_argument('--robot', metavar='PRESET', default=None,
-                    help='simulated robot preset of soft_ilc_ros.sim.robot (e.g. exp2_3dof), one '
-                         'device per joint')
-    ap.add_argument('--q0', type=float, nargs='+', metavar='Q', default=None,
-                    help='initial shaft positions (rad), one per device (with --robot or --plant '
-                         'sim)')
-    ap.add_argument('--min-step', type=float, default=0.0, metavar='S',
-                    help='advance the plant in steps of at least S seconds (SteppedPlant; default '
-                         '0 = every tick)')
-    ap.add_argument('--nice', type=int, default=0, metavar='N',
-                    help='lower the nice value by N at start (needs privileges; a notice if '
-                         'refused)')
-    ap.add_argument('--ready-file', default=None, metavar='PATH',
-                    help='once serving, write the serving path (link, pty slave or CAN '
-                         'interface:channel) to PATH')
-    ap.add_argument('--drop', type=float, default=0.0, help='probability of dropping a reply')
-    ap.add_argument('--corrupt', type=float, default=0.0,
-                    help='probability of corrupting each reply byte')
-    ap.add_argument('--delay', type=float, default=0.0, help='extra delay (s) of delayed replies')
-    ap.add_argument('--delay-prob', type=float, default=0.0,
-                    help='probability of delaying a reply')
-    ap.add_argument('--seed', type=int, default=0)
-    ap.add_argument('--faults-after', type=float, default=0.0, metavar='S',
-                    help='inject the faults only S seconds after start (lets a host configure '
-                         'first)')
-    ap.add_argument('--watchdog-action', choices=('off', 'hold'), default='off',
-                    help="on firmware watchdog expiry: 'off' switches the motors off (the "
-                         "firmware, main.c); 'hold' holds the present motor positions")
-    args = ap.parse_args(argv)
+    args = parser().parse_args(argv)
     if args.nice:
         try:
             os.nice(-args.nice)

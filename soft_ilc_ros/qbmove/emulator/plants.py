@@ -29,8 +29,9 @@
 """
 Physics behind the emulated qbmove devices: one joint per device index.
 
-:class:`SimRobotPlant` wraps the project's :class:`~soft_ilc_ros.sim.robot.SimulatedRobot` (one
-chain, device index ``i`` <-> joint ``i``); :class:`FirstOrderPlant` is a trivial per-device test
+:class:`SimRobotPlant` wraps a simulated robot of the project (the planar
+:class:`~soft_ilc_ros.sim.robot.SimulatedRobot` or a MuJoCo robot, the qbdelta included; device
+index ``i`` <-> joint ``i``); :class:`FirstOrderPlant` is a trivial per-device test
 double; :class:`SteppedPlant` advances a wrapped plant in coarser steps (less CPU per received
 frame).  Plants speak radians and amperes; the firmware model converts to device ticks and
 applies the encoders' 12-bit resolution (:class:`~.firmware.QbmoveEmulator` ``encoder_bits``), so
@@ -134,7 +135,12 @@ class FirstOrderPlant(Plant):
 
 class SimRobotPlant(Plant):
     """
-    The project's ``SimulatedRobot`` (one chain): device index i <-> joint i.
+    A simulated robot of the project: device index i <-> joint i.
+
+    Any robot with the interface of ``SimulatedRobot`` (:class:`~soft_ilc_ros.sim.actuator.
+    ActuatedRobot`): the planar chain or the MuJoCo robots of
+    :mod:`soft_ilc_ros.sim.mujoco_robot`, the qbdelta's three actuators A1-A3 included
+    (:func:`~soft_ilc_ros.sim.backends.make_simulated_robot` builds either from a preset).
 
     Motor references (theta1, theta2) become ``r = (theta1 + theta2)/2``,
     ``d = (theta1 - theta2)/2`` for ``set_command``; the motors follow any pair of references,
@@ -147,16 +153,17 @@ class SimRobotPlant(Plant):
 
     Parameters
     ----------
-    robot : soft_ilc_ros.sim.robot.SimulatedRobot
+    robot : soft_ilc_ros.sim.robot.SimulatedRobot or soft_ilc_ros.sim.mujoco_robot.MujocoRobot
     q0 : array_like (n_joints,), optional
-        Initial shaft positions (rad); default 0.
+        Initial shaft positions (rad); default where the robot is (a fresh ``SimulatedRobot``: 0;
+        a fresh qbdelta: the arms horizontal, q = ``joint_offset``).
 
     """
 
     def __init__(self, robot, q0=None):
         self.robot = robot
         self.n = int(robot.n_joints)
-        q0 = np.zeros(self.n) if q0 is None else np.asarray(q0, dtype=float)
+        q0 = np.asarray(robot.q if q0 is None else q0, dtype=float)
         robot.reset(q0)
         self.enabled = [False] * self.n
         self._pending: dict[int, tuple[float, float]] = {}

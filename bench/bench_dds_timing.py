@@ -60,11 +60,11 @@ echo controller then spins an EventsExecutor too); ``--priority``: start the dri
 real controller under ``nice -n -10`` or ``chrt -f 10`` (every thread of the process; run the
 bench itself under ``chrt`` as well for the echo controller), or (``param``) with their
 ``realtime_priority`` parameter at ``PARAM_PRIORITY`` (the loop / fast-path / trial thread at
-SCHED_FIFO, the other Python threads at SCHED_FIFO 1, memory locked, heap frozen:
-:mod:`soft_ilc_ros.realtime`; the echo controller's spinning thread likewise).  Every row also shows the load average when the case started.
-The goals reported at the end: at 500 Hz the latency p99 is at most 1 ms; at 1 kHz the achieved
-rate is within 1 % of the target without overruns; on a shared machine use ``--repeat 5`` and
-read the medians.
+SCHED_FIFO, the other threads at SCHED_FIFO 1, memory locked, heap frozen:
+:mod:`soft_ilc_ros.realtime`; the echo controller's spinning thread likewise).  Every row also
+shows the load average when the case started.  The goals reported at the end: at 500 Hz the
+latency p99 is at most 1 ms; at 1 kHz the achieved rate is within 1 % of the target without
+overruns; on a shared machine use ``--repeat 5`` and read the medians.
 """
 from __future__ import annotations
 

@@ -35,7 +35,8 @@ engine, ILC update), except that each command acts ``D`` control periods after t
 computed from, ``D = 1 + Poisson(mean - 1)`` plus, with probability 1 %, a burst of 5-19 more
 periods (the delays the ROS loop reports in its ``timing`` on a loaded machine); commands
 never act out of order.  For each velocity weight Q22 of ``Q = diag(1, Q22)`` (delta of (9)/(10)
-depends on Q11 / R only) and each mean delay it prints E of each trial, or the abort reason.
+depends on Q11 / R only) and each mean delay it prints E of each trial, or the abort
+reason, or the MuJoCo instability that ended it.
 Prints figures, asserts nothing.
 
 Usage: .venv/bin/python bench/bench_exp4_delay_margin.py [--trials 3] [--q22 0.01 0.001]
@@ -45,6 +46,7 @@ import argparse
 from pathlib import Path
 
 import numpy as np
+from soft_ilc_ros.errors import SimulationError
 from soft_ilc_ros.experiment.runner import make_robot, offline_engine
 from soft_ilc_ros.ilc.factory import make_learner
 from soft_ilc_ros.params.configs import load_experiment
@@ -69,7 +71,11 @@ def run(q22: float, mean_delay: float, trials: int, seed: int) -> list:
         pending, applied = [], -1
         for m in range(engine.n_pre + N):
             if m:
-                robot.advance(dt)
+                try:
+                    robot.advance(dt)
+                except SimulationError as exc:          # MuJoCo unstable: a result, not a crash
+                    out.append(f'unstable: {exc}')
+                    return out
             engine.clock.stamp = m * dt
             cmd = engine.step(engine.clock.stamp, robot.measure().q)
             if engine.reason:

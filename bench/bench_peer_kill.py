@@ -243,8 +243,9 @@ def run(driver: str, mode: str, kills: int, settle: float, domain: int, code_roo
         # the emulator stands for the devices' own CPUs: as real time as the driver
         fifo = ['chrt', '-f', str(priority)] if priority else []
         procs.append(start([*fifo, sys.executable, '-m', 'soft_ilc_ros.qbmove.emulator',
-                            '--ids', '1', '2', '3', '--robot', 'exp2_3dof', '--min-step', '0.002', '--link',
-                            str(link), '--ready-file', str(ready)], env, tmp / 'emulator.log',
+                            '--ids', '1', '2', '3', '--robot', 'exp2_3dof', '--min-step',
+                            '0.002', '--link', str(link), '--ready-file', str(ready)],
+                           env, tmp / 'emulator.log',
                            raised=True))       # the emulator stands for hardware
         end = time.monotonic() + 30.0
         while not ready.exists() and time.monotonic() < end:

@@ -427,8 +427,13 @@ def cmd_teach(args) -> int:
         hand = _scripted_hand(args, exp.sim.robot)
         print(f'teach (simulation) {exp.path}: scripted hand for {hand.duration:.2f} s, joints at '
               f'd = {args.d_min:g} rad, motors {args.mode}', flush=True)
+        touched = {}
         t, q = teach_in_simulation(exp.sim, hand, mode=args.mode, d_min=args.d_min,
-                                   rate=args.rate)
+                                   rate=args.rate, stats=touched)
+        if 'peak_contact_force' in touched:
+            by = touched.get('peak_force_by_obstacle') or {}
+            print(f"demonstration contact: peak {touched['peak_contact_force']:.2f} N"
+                  + ''.join(f', {name} {f:.2f} N' for name, f in sorted(by.items())), flush=True)
         joints = list(exp.controller.joints)
         template = template or args.sim
         source = f'simulated hand on {Path(args.sim).name}'

@@ -203,7 +203,7 @@ class FastPath:
 
     @property
     def rt_priority(self) -> int:
-        """The SCHED_FIFO priority of the fast-path thread (0: normal scheduling)."""
+        """Return the SCHED_FIFO priority of the fast-path thread (0: normal scheduling)."""
         return self.realtime.priority if self.realtime is not None else 0
 
     def _move_clock(self, owner: Node) -> None:

@@ -113,8 +113,10 @@ def test_driver_steps_one_motor_of_the_emulated_delta():
         assert _wait_for(lambda: len(samples) > 5)
         start = _positions(samples[-1])
         # the devices start where the simulated Delta rests: arms horizontal, the motors preloaded
-        # against gravity (theta1 = theta2 > q)
-        assert start[:, 0] == pytest.approx([JOINT_OFFSET] * 3, abs=0.5 * COUNT + 1e-9)
+        # against gravity (theta1 = theta2 > q); activation holds at r = the mean of the 12-bit
+        # motor readings, up to half a count off the preload, so the shaft may settle one count
+        # away from the rest reading
+        assert start[:, 0] == pytest.approx([JOINT_OFFSET] * 3, abs=1.5 * COUNT + 1e-9)
         assert np.all(start[:, 1] > start[:, 0] + 0.1) and np.allclose(start[:, 1], start[:, 2])
         r_hold = start[:, 0].copy()
         assert hw.command(NAMES, [x for r in r_hold for x in (r, d)]).ok

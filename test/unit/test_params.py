@@ -269,7 +269,7 @@ def test_shipped_configs_load_in_strict_ros_typing(path):
     # lab imperfections are on: encoder quantization (the paper configs: the preset's 12-bit
     # encoders, 2 pi/4096, no override), servo lag, friction, model mismatch
     assert sim.robot.quantization > 0
-    if path.name.startswith('paper_exp') and path.name != 'paper_exp4_delta.yaml':
+    if path.name.startswith('paper_exp'):
         assert sim.robot.quantization == pytest.approx(2.0 * math.pi / 4096)
         assert 'quantization' not in path.read_text()
     assert sim.robot.servo_time_constant > 0 and min(sim.robot.coulomb) > 0

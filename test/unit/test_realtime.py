@@ -46,11 +46,11 @@ import sys
 import time
 
 import pytest
+from soft_ilc_ros import realtime
 from soft_ilc_ros.driver.qbmove_hw import QBMOVE_DRIVER_SCHEMA, QbmoveDriverSettings
 from soft_ilc_ros.errors import ConfigError
 from soft_ilc_ros.params.schema import (check_value, CONTROLLER_SCHEMA, REALTIME_PRIORITY_MAX,
                                         SIM_DRIVER_SCHEMA)
-from soft_ilc_ros import realtime
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -116,7 +116,7 @@ def test_eperm_gives_one_warning_line_and_normal_scheduling(monkeypatch):
     assert res.as_dict()['realtime_error'] == res.error
 
 
-_CHILD = r'''
+_CHILD = r"""
 import json, os, threading
 from soft_ilc_ros import realtime
 out = {}
@@ -133,7 +133,7 @@ child = threading.Thread(target=lambda: out.update(child=realtime.thread_policy(
     threading.get_native_id())))
 child.start(); child.join()
 print(json.dumps(out))
-'''
+"""
 
 
 def test_loop_thread_is_sched_fifo_and_the_others_are_companions():

@@ -443,11 +443,13 @@ def cmd_teach(args) -> int:
             raise ConfigError("'teach' over ROS needs soft_ilc_ros.cli_ros (not installed); use "
                               '--sim CONFIG or --from-recording FILE')
         stop = ('Ctrl-C' if args.duration is None else f'{args.duration:g} s or Ctrl-C')
-        print(f'teach: holding the joints at d = {args.d_min:g} rad (motors {args.mode}); move '
-              f'the robot, recording joint_states until {stop}', flush=True)
+        what = (f'softening the joints to d = {args.d_min:g} rad, then switching the motors off '
+                "(the driver's ~/set_motors; on again at the end)" if args.mode == 'off' else
+                f'holding the joints at d = {args.d_min:g} rad (motors {args.mode})')
+        print(f'teach: {what}; move the robot, recording joint_states until {stop}', flush=True)
         t, q, joints = cli_ros.record_demonstration(
             ns=args.ns, devices=args.devices, duration=args.duration, mode=args.mode,
-            d_min=args.d_min, rate=args.command_rate, wait=args.wait)
+            d_min=args.d_min, rate=args.command_rate, wait=args.wait, driver=args.driver)
         source = 'recorded over ROS'
     if len(t) == 0:
         raise ConfigError('teach: nothing was recorded')
@@ -636,8 +638,13 @@ def build_parser(with_ros: bool | str = False) -> argparse.ArgumentParser:
                      help='rate of the hold command (default 50)')
     ros.add_argument('--wait', type=_float, default=10.0, metavar='S',
                      help='seconds to wait for joint_states (default 10)')
-    p.add_argument('--mode', choices=('hold', 'follow'), default='hold',
-                   help='motors hold r where they are (default) or follow the shaft')
+    ros.add_argument('--driver', default=None, metavar='NODE',
+                     help='--mode off: the driver node whose ~/set_motors to call (default: the '
+                          'only one offering it in --ns)')
+    p.add_argument('--mode', choices=('hold', 'follow', 'off'), default='hold',
+                   help='motors hold r where they are (default), follow the shaft, or off: '
+                        'softened to --d-min, then switched off through ~/set_motors of the '
+                        'driver and on again at the end')
     p.add_argument('--d-min', type=_float, default=0.0, metavar='D',
                    help='stiffness input while teaching, rad (default 0: minimum stiffness)')
     sim = p.add_argument_group('simulated hand (--sim)')

@@ -56,7 +56,7 @@ import sys
 import threading
 import time
 
-from soft_ilc_ros.errors import ConfigError, SoftIlcError
+from soft_ilc_ros.errors import ConfigError, SoftIlcError, StateError
 from soft_ilc_ros.processes import node_command, raise_priority_preexec, stop_process
 from soft_ilc_ros.progress import ProgressBar
 
@@ -360,7 +360,8 @@ def _cmd_demo(args) -> int:
 # ============================================================================ teach
 def record_demonstration(ns: str = '', devices=None, duration: float | None = None,
                          mode: str = 'hold', d_min: float = 0.0, rate: float = 50.0,
-                         wait: float = 10.0, on_sample=None, stop=None):
+                         wait: float = 10.0, on_sample=None, stop=None, driver: str | None = None,
+                         soften: float = 0.5):
     """
     Record a demonstration over ROS: hold the joints soft, record ``joint_states``.
 
@@ -368,9 +369,13 @@ def record_demonstration(ns: str = '', devices=None, duration: float | None = No
     README's interface contract) at ``rate`` Hz: ``D_stiffness_virtual_joint`` = ``d_min`` and
     ``D_shaft_joint`` = r, with r the motors' measured mean at the start (``hold``: the joint
     keeps its place under load, a person moves it against the spring at minimum stiffness) or the
-    measured shaft position of the last state (``follow``: the motors follow the hand).  Records
-    the shaft positions with their header stamps until ``duration`` s have passed, ``stop()``
-    returns true, or Ctrl-C (the recording is kept).  The driver keeps the last command.
+    measured shaft position of the last state (``follow``: the motors follow the hand).  ``off``:
+    the hold at ``d_min`` for ``soften`` s, then the driver's motors are switched off through its
+    ``~/set_motors`` (std_srvs/SetBool; ``driver`` names the node, default: the only one offering
+    it in ``ns``) and nothing is commanded; they are switched on again at the end, holding where
+    they are, also after Ctrl-C or an error.  Records the shaft positions with their header stamps
+    until ``duration`` s have passed, ``stop()`` returns true, or Ctrl-C (the recording is kept).
+    The driver keeps the last command.
 
     Returns
     -------
@@ -391,8 +396,8 @@ def record_demonstration(ns: str = '', devices=None, duration: float | None = No
     from soft_ilc_ros.ilc.demonstration import DemonstrationRecorder
     from soft_ilc_ros.nodes.ros_common import build_joint_state, parse_joint_state
 
-    if mode not in ('hold', 'follow'):
-        raise ConfigError(f"--mode: must be 'hold' or 'follow', got {mode!r}")
+    if mode not in ('hold', 'follow', 'off'):
+        raise ConfigError(f"--mode: must be 'hold', 'follow' or 'off', got {mode!r}")
     if not (d_min >= 0.0 and math.isfinite(d_min)):
         raise ConfigError(f'--d-min: must be a stiffness input >= 0 rad, got {d_min!r}')
     ctx = rclpy.Context()
@@ -405,7 +410,7 @@ def record_demonstration(ns: str = '', devices=None, duration: float | None = No
     qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                      history=HistoryPolicy.KEEP_LAST)
     state = {'last': None, 'rec': None, 'devices': list(devices) if devices else None,
-             'r': None, 'follow': None}
+             'r': None, 'follow': None, 'limp': False}
 
     def on_state(msg):
         st = parse_joint_state(msg)
@@ -435,7 +440,7 @@ def record_demonstration(ns: str = '', devices=None, duration: float | None = No
     pub = node.create_publisher(JointState, 'command', qos)
 
     def publish():
-        if state['r'] is None:
+        if state['r'] is None or state['limp']:
             return
         devs = state['devices']
         r = state['follow'] if mode == 'follow' else state['r']
@@ -459,18 +464,81 @@ def record_demonstration(ns: str = '', devices=None, duration: float | None = No
                     f'{node.resolve_topic_name("joint_states")} '
                     f'(ROS_DOMAIN_ID={os.environ.get("ROS_DOMAIN_ID", "0")})')
         publish()
-        end = None if duration is None else time.monotonic() + float(duration)
+        motors = None
         try:
+            if mode == 'off':
+                motors = _set_motors_client(node, executor, ns_clean, driver, wait)
+                soft_end = time.monotonic() + float(soften)     # soften first, then limp
+                while time.monotonic() < soft_end:
+                    executor.spin_once(timeout_sec=0.02)
+                state['limp'] = True
+                _call_set_motors(node, executor, motors, False, wait)
+            end = None if duration is None else time.monotonic() + float(duration)
             while (end is None or time.monotonic() < end) and not (stop and stop()):
                 executor.spin_once(timeout_sec=0.02)
         except KeyboardInterrupt:
             pass                                       # Ctrl-C ends the demonstration
+        finally:
+            if state['limp']:
+                # motors on again, holding where they are (also after Ctrl-C or an error)
+                _call_set_motors(node, executor, motors, True, wait)
         t, q = state['rec'].arrays()
         return t, q, list(state['devices'])
     finally:
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
+
+
+def _set_motors_client(node, executor, ns_clean, driver, wait):
+    """Make a client of the driver's ``~/set_motors`` (``driver`` or the only one in ``ns``)."""
+    from std_srvs.srv import SetBool
+    prefix = (ns_clean or '') + '/'
+    if driver:
+        name = driver if driver.startswith('/') else prefix + driver.strip('/')
+        name = name.rstrip('/') + '/set_motors'
+    else:
+        deadline = time.monotonic() + float(wait)
+        while True:
+            found = sorted(n for n, types in node.get_service_names_and_types()
+                           if n.endswith('/set_motors') and 'std_srvs/srv/SetBool' in types
+                           and n.startswith(prefix) and n.count('/') == prefix.count('/') + 1)
+            if len(found) == 1:
+                name = found[0]
+                break
+            if len(found) > 1:
+                raise ConfigError('--mode off: several drivers offer ~/set_motors in '
+                                  f'{prefix!r}: {", ".join(found)}; choose one with --driver')
+            if time.monotonic() > deadline:
+                raise ServiceUnavailable(
+                    f'--mode off: no driver offers ~/set_motors in {prefix!r} within {wait:g} s '
+                    f'(ROS_DOMAIN_ID={os.environ.get("ROS_DOMAIN_ID", "0")}); name it with '
+                    '--driver')
+            executor.spin_once(timeout_sec=0.1)
+    client = node.create_client(SetBool, name)
+    if not client.wait_for_service(timeout_sec=float(wait)):
+        raise ServiceUnavailable(f'--mode off: {name} not available within {wait:g} s')
+    return client
+
+
+def _call_set_motors(node, executor, client, on: bool, wait: float) -> str:
+    """Call ``~/set_motors`` and wait for the reply; raise StateError when it failed."""
+    from std_srvs.srv import SetBool
+    if client is None:
+        return ''
+    req = SetBool.Request()
+    req.data = bool(on)
+    future = client.call_async(req)
+    deadline = time.monotonic() + max(float(wait), 5.0)
+    while not future.done():
+        if time.monotonic() > deadline:
+            raise StateError(f'{client.srv_name}: no reply within {max(wait, 5.0):g} s '
+                             f'(motors {"on" if on else "off"} requested)')
+        executor.spin_once(timeout_sec=0.02)
+    res = future.result()
+    if not res.success:
+        raise StateError(f'{client.srv_name} {str(bool(on)).lower()}: {res.message}')
+    return res.message
 
 
 # ============================================================================ argparse

@@ -412,6 +412,11 @@ class DriverCore:
         return MotorTargets(r=r, d=d, theta1=r + d, theta2=r - d, holding=self._holding.copy(),
                             events=events)
 
+    def hold_present(self) -> None:
+        """Hold every device where it is from the next :meth:`step` on (until its next command)."""
+        self._holding[:] = True
+        self._latched[:] = False
+
     @property
     def held_command(self) -> tuple[np.ndarray, np.ndarray]:
         """Return copies of the (r, d) currently held."""

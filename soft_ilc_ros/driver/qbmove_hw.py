@@ -42,6 +42,16 @@ Lifecycle mapping
 * :meth:`QbmoveHardware.deactivate` -- stop the loop, motors off (verified, best effort);
 * :meth:`QbmoveHardware.close` -- motors off if still on, port closed.  Idempotent.
 
+Motors off while active (``limp``)
+----------------------------------
+:meth:`QbmoveHardware.set_motors` (the node's ``~/set_motors``, std_srvs/SetBool) switches the
+motors off on every device while the loop keeps reading and publishing (teaching by hand with the
+motors unpowered, ``soft-ilc teach --mode off``): no references are written, commands are refused
+as a whole (``motors off``), the activation check does not treat the motors found off as a fault,
+a device recovered meanwhile is switched off again, and the loop status says so (WARN).  Switching
+them on again goes through the activation path: ACTIVATE verified, watchdog re-armed, each device
+holding its present motor positions until the next command (no jump).
+
 Loop: one deadline-based bus cycle per period
 ---------------------------------------------
 A dedicated thread runs at ``rate`` Hz on absolute deadlines of the monotonic clock; a cycle that
@@ -376,6 +386,8 @@ class QbmoveHardware:
         self.port_losses = 0
         self.port_reopens = 0
         self.active = False
+        #: motors switched off on request while the loop runs (:meth:`set_motors`)
+        self.limp = False
         self.fatal: BaseException | None = None
         self._cmd_lock = threading.Lock()      # core + hold state (command callback vs loop)
         self._thread: threading.Thread | None = None
@@ -483,6 +495,7 @@ class QbmoveHardware:
                 self._switch_off(dev)
             raise
         self.active = True
+        self.limp = False
         self.fatal = None
         self._publish = publish
         self._stop.clear()
@@ -527,6 +540,38 @@ class QbmoveHardware:
                            f'{exc}')
             return False
 
+    def set_motors(self, on: bool) -> str:
+        """
+        Motors on or off on every device while the loop keeps running (see ``limp`` above).
+
+        Returns what was done (one line); raises :class:`StateError` when the loop is not
+        running and :class:`QbmoveError` when a device refused (the ones already switched stay
+        switched: off is verified per device, on goes through the activation path).
+        """
+        if not self.active or self._thread is None or self.bus is None:
+            raise StateError('set_motors: the driver is not active (activate it first: lifecycle '
+                             'activate, or autostart)')
+        on = bool(on)
+        if on == (not self.limp):
+            return f'motors already {"on" if on else "off"}'
+        if not on:
+            self.limp = True                  # first: the loop stops writing references
+            failed = []
+            for dev, h in zip(self.devices, self.health):
+                if h.state == OK and not self._switch_off(dev):
+                    failed.append(h.name)
+            if failed:
+                raise QbmoveError(f'set_motors false: motors off failed on {", ".join(failed)} '
+                                  '(see the log); the loop writes no references meanwhile')
+            return (f'motors off on {len(self.devices)} device(s): limp, joint_states go on, '
+                    'commands refused until set_motors true')
+        for dev, h in zip(self.devices, self.health):
+            if h.state == OK:
+                self._switch_on(dev)                   # holds the present motor positions
+        self.limp = False                     # last: the loop writes the hold references
+        return (f'motors on on {len(self.devices)} device(s), holding the present motor '
+                'positions until the next command')
+
     def stop_loop(self) -> None:
         """Stop the loop thread (no motor change)."""
         t, self._thread = self._thread, None
@@ -539,6 +584,7 @@ class QbmoveHardware:
         """Stop the loop, motors off on every reachable device; True if all are verified off."""
         self.stop_loop()
         self.active = False
+        self.limp = False
         if self.bus is None:
             if self.devices:
                 self.log.error(f'{self.settings.port_name}: port lost, cannot switch the motors '
@@ -570,6 +616,9 @@ class QbmoveHardware:
         """Feed one command message through the gate (all or nothing); end the device holds."""
         if self.core is None:
             return CommandOutcome(False, 'driver not configured')
+        if self.limp:
+            return CommandOutcome(False, 'motors off (~/set_motors false): command not applied; '
+                                  'call ~/set_motors true first')
         with self._cmd_lock:
             out = self.core.on_command(names, positions, self.clock())
             if out.ok:
@@ -654,7 +703,9 @@ class QbmoveHardware:
         dev, h = self.devices[i], self.health[i]
         try:
             alive = self.bus.is_alive(dev.id, timeout=max(self.settings.timeout, 0.005))
-            if alive:
+            if alive and self.limp:
+                dev.activate(False)               # motors off on request: it stays off
+            elif alive:
                 self._switch_on(dev)
         except PORT_ERRORS:
             raise
@@ -755,8 +806,9 @@ class QbmoveHardware:
             t_read = (now + self.clock()) / 2.0          # mid-point of the read phase
             if self._publish is not None and any(self._measured[i] for i in healthy):
                 self._publish(self._sample(t_read, healthy, fresh))   # before writing
-            self._write_phase(now, healthy)
-            if off is not None and self.health[off].state == OK:
+            if not self.limp:
+                self._write_phase(now, healthy)
+            if off is not None and self.health[off].state == OK and not self.limp:
                 self._found_off(off, now)
             for i, h in enumerate(self.health):          # at most one recovery per cycle
                 if h.state == LOST and now >= h.next_probe:
@@ -863,6 +915,8 @@ class QbmoveHardware:
             lvl, msg = 2, 'device(s) lost: holding all devices'
         elif not self.active:
             lvl, msg = 0, 'configured, motors off' if self.devices else 'not configured'
+        elif self.limp:
+            lvl, msg = 1, 'motors off on request (~/set_motors): reading only, commands refused'
         elif stats['achieved_rate'] < 0.8 * s.rate:
             lvl, msg = 1, f'loop below rate: {stats["achieved_rate"]:.1f} of {s.rate:g} Hz'
         else:
@@ -875,6 +929,7 @@ class QbmoveHardware:
             'window_max_period': f'{stats["window_max_period"]:.6f}',
             'port_ok': str(self.bus is not None), 'port_losses': str(self.port_losses),
             'port_reopens': str(self.port_reopens), 'active': str(self.active),
+            'motors_on': str(self.active and not self.limp),
             **self._realtime_values()})]
         for h in self.health:
             c = self.counters(h.device_id)

@@ -235,8 +235,10 @@ def _exp2(run: FigureRun, config_dir: Path, out: Path, n: int, quick: bool,
                                          out / FIGURES['fig7'], title=title)
     run.files['fig8'] = plots.plot_feedback_rms({k: r.iterations for k, r in results.items()},
                                                 out / FIGURES['fig8'], title=title)
+    d_all = np.concatenate([np.ravel(p[1]) for p in panels.values()])
     run.rows.append(('Fig. 6', 'stiffness inputs d_i(t)', "curves 'a', 'b', 'c' (not given "
-                     'numerically)', 'smooth stand-ins in [0.05, 0.30] rad (ilc/trajectory.py)'))
+                     'numerically)', f'smooth stand-ins in [{d_all.min():.2f}, '
+                     f'{d_all.max():.2f}] rad (ilc/trajectory.py)'))
     for label, res in results.items():
         run.rows.append(('Fig. 7', f'E reduction, iteration 1 to {n}, {label}', '> 60 %',
                          _pct(_reduction(res.E)) + f' (E {res.E[0]:.4f} -> {res.E[-1]:.4f} rad)'))

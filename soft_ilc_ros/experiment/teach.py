@@ -47,7 +47,9 @@ step): two linear springs in parallel are one, ``k = k_par + k_h``,
 parallel spring, e.g. the 3-dof setup's, is kept).  The motors meanwhile hold
 (``hold``: ``r`` fixed where the motors are, ``d = d_min``) or follow the shaft (``follow``:
 ``r = q`` measured, the motors move with the hand), exactly what ``soft-ilc teach`` commands over
-ROS.  The measured (quantized, noisy) joint positions are recorded at ``rate``.
+ROS (``off``: softened to ``d_min``, then unpowered, which the simulated drivers model as motors
+the springs do not backdrive, i.e. the motion of ``hold``).  The measured (quantized, noisy)
+joint positions are recorded at ``rate``.
 
 On the qbdelta the joints travel ~0.4 rad through the Exp. 4 obstacles: in ``hold`` the qbmove
 springs (stiffening exponentially with the deflection, (25)) resist that much and a 20 N m/rad
@@ -72,7 +74,7 @@ __all__ = ['ScriptedHand', 'waypoint_path', 'cartesian_path', 'planar_ik', 'teac
            'TEACH_MODES']
 
 #: How the motors behave during the demonstration (the same over ROS).
-TEACH_MODES = ('hold', 'follow')
+TEACH_MODES = ('hold', 'follow', 'off')
 
 
 def waypoint_path(waypoints, segment_time: float, hold: float = 0.5) -> Callable:
@@ -179,8 +181,10 @@ def teach_in_simulation(sim, hand: ScriptedHand, mode: str = 'hold', d_min: floa
         The robot (copied: the hand's spring never leaks into the caller's config).
     hand : ScriptedHand
         The simulated person moving the robot.
-    mode : {'hold', 'follow'}
+    mode : {'hold', 'follow', 'off'}
         Motors hold ``r`` where they are / follow the measured shaft; ``d = d_min`` in both.
+        ``off``: softened to ``d_min``, then unpowered; the drivers model unpowered motors as
+        not backdriven by the springs (gearbox friction), so here it moves like ``hold``.
     d_min : float
         Stiffness input during the demonstration (rad; 0 = the qbmove's minimum stiffness).
     rate : float

@@ -37,7 +37,8 @@ Lifecycle (standard ``lifecycle_msgs`` services, e.g.
 ``ros2 lifecycle set /qbmove_driver activate``):
 
 * configure  -- open the port, PING every ``device_ids`` entry, read parameters/limits/max
-  stiffness; creates ``joint_states`` (lifecycle publisher), ``command`` and ``~/get_info``;
+  stiffness; creates ``joint_states`` (lifecycle publisher), ``command``, ``~/get_info`` and
+  ``~/set_motors``;
 * activate   -- motors on (verified with GET_ACTIVATE), start the loop thread; every device
   holds its motor-side equilibrium (theta1 + theta2) / 2 until its first command;
 * deactivate -- stop the loop, motors off;
@@ -58,7 +59,9 @@ at the next configure.
 Interface (ROS interface contract): ``joint_states`` (sensor_msgs/JointState) with
 ``D_shaft_joint`` (q, q', tau(q - r, d)), ``D_motor_1_joint`` / ``D_motor_2_joint`` (theta,
 theta', current A); ``command`` (sensor_msgs/JointState: ``D_shaft_joint`` = r,
-``D_stiffness_virtual_joint`` = d); ``~/get_info`` (std_srvs/Trigger, JSON); ``/diagnostics``
+``D_stiffness_virtual_joint`` = d); ``~/get_info`` (std_srvs/Trigger, JSON); ``~/set_motors``
+(std_srvs/SetBool, while active: false = motors off with the loop still reading and publishing,
+commands refused; true = motors on holding the present positions); ``/diagnostics``
 (diagnostic_msgs/DiagnosticArray, 1 Hz), status names ``'<node fully qualified name>: loop'``
 and ``'<node fully qualified name>: <device>'`` (two drivers never collide).  The loop status
 carries the worst cycle (``max_cycle_time``), the longest time between two cycle starts since
@@ -100,11 +103,11 @@ from sensor_msgs.msg import JointState
 from soft_ilc_ros.driver.publishing import LatestPublisher
 from soft_ilc_ros.driver.qbmove_hw import (QBMOVE_DRIVER_SCHEMA, QbmoveDriverSettings,
                                            QbmoveHardware)
-from soft_ilc_ros.errors import ConfigError, SoftIlcError
+from soft_ilc_ros.errors import ConfigError, SoftIlcError, StateError
 from soft_ilc_ros.nodes.ros_common import (declare_parameters, plain_value,
                                            publish_releasing_gil, raise_priority, run_node,
                                            tighten_switch_interval)
-from std_srvs.srv import Trigger
+from std_srvs.srv import SetBool, Trigger
 
 NODE_NAME = 'qbmove_driver'
 #: Nice decrement of the driver process (its bus loop is real time; see ros_common.raise_priority).
@@ -178,6 +181,7 @@ class QbmoveDriverNode(LifecycleNode):
         self._js_pub = None
         self._cmd_sub = None
         self._info_srv = None
+        self._motors_srv = None
         #: why the last configure / activate failed ('' after a success): the diagnostics say it
         self._start_error = ''
         self._outbox = LatestPublisher(self._publish_now, name='qbmove_publisher',
@@ -222,6 +226,7 @@ class QbmoveDriverNode(LifecycleNode):
         self._js_pub = self.create_lifecycle_publisher(JointState, 'joint_states', 10)
         self._cmd_sub = self.create_subscription(JointState, 'command', self._on_command, 10)
         self._info_srv = self.create_service(Trigger, '~/get_info', self._on_get_info)
+        self._motors_srv = self.create_service(SetBool, '~/set_motors', self._on_set_motors)
         names = ', '.join(f'{n} (ID {i})'
                           for n, i in zip(settings.device_names, settings.device_ids))
         self._safe_log.info(f'configured {names} on {settings.port_name}')
@@ -271,7 +276,8 @@ class QbmoveDriverNode(LifecycleNode):
             self.hw = None
         for attr, destroy in (('_js_pub', self.destroy_lifecycle_publisher),
                               ('_cmd_sub', self.destroy_subscription),
-                              ('_info_srv', self.destroy_service)):
+                              ('_info_srv', self.destroy_service),
+                              ('_motors_srv', self.destroy_service)):
             entity = getattr(self, attr)
             if entity is not None:
                 setattr(self, attr, None)
@@ -329,6 +335,19 @@ class QbmoveDriverNode(LifecycleNode):
         elif out.clamped:
             self._safe_log.warning(f'command clamped to the limits: {list(out.clamped)}',
                                    throttle_duration_sec=1.0)
+
+    def _on_set_motors(self, request, response):
+        hw = self.hw
+        try:
+            if hw is None:
+                raise StateError('set_motors: the driver is not configured')
+            response.message = hw.set_motors(bool(request.data))
+            response.success = True
+            self._safe_log.info(response.message)
+        except SoftIlcError as exc:
+            response.success, response.message = False, str(exc)
+            self._safe_log.error(response.message)
+        return response
 
     def _on_get_info(self, request, response):
         hw = self.hw

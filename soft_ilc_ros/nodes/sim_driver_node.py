@@ -42,6 +42,10 @@ Topics (relative names; a namespace places a whole robot):
   robot has an obstacle;
 * subscribes ``command`` (sensor_msgs/JointState: ``D_shaft_joint`` = r,
   ``D_stiffness_virtual_joint`` = d);
+* serves ``~/set_motors`` (std_srvs/SetBool, as qbmove_driver): false switches the motors off --
+  modelled as unpowered motors that the springs do not backdrive (gearbox friction: their
+  references freeze at the measured positions, currents read 0), joint_states go on, commands are
+  refused; true switches them on holding the present positions until the next command;
 * publishes ``~/timing`` (std_msgs/String, JSON) every ``timing_report_period`` s: achieved rate,
   period jitter and the longest period (``period_max_ms``) and cycle (``cycle_max_ms``) of the
   report window, command latency (now - command stamp) percentiles, and the publisher thread's
@@ -96,7 +100,7 @@ import rclpy
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
-from soft_ilc_ros.driver.core import DriverCore, hold_position, state_joint_names
+from soft_ilc_ros.driver.core import CommandOutcome, DriverCore, hold_position, state_joint_names
 from soft_ilc_ros.driver.publishing import LatestPublisher
 from soft_ilc_ros.errors import ConfigError
 from soft_ilc_ros.nodes.ros_common import (
@@ -107,6 +111,7 @@ from soft_ilc_ros.params.configs import SimDriverConfig
 from soft_ilc_ros.params.schema import SIM_DRIVER_NODE, SIM_DRIVER_SCHEMA, validate_params
 from soft_ilc_ros.realtime import make_realtime, RealtimeResult
 from std_msgs.msg import String
+from std_srvs.srv import SetBool
 
 NODE_NAME = 'sim_driver'
 #: Largest simulated interval per cycle; a longer stall (debugger, suspended process) is not
@@ -188,6 +193,10 @@ class SimDriverNode(Node):
                             if self._has_obstacle else None)
         self._pub_timing = self.create_publisher(String, '~/timing', 10)
         self._sub = self.create_subscription(JointState, 'command', self._on_command, qos)
+        # motors off on request (the qbmove_driver's ~/set_motors): frozen where they are
+        self._limp = False
+        self._limp_latched = False
+        self._motors_srv = self.create_service(SetBool, '~/set_motors', self._on_set_motors)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._report_timer = None
         self._set_report_period(cfg.timing_report_period)
@@ -261,12 +270,39 @@ class SimDriverNode(Node):
         if period > 0:
             self._report_timer = self.create_timer(period, self._publish_timing)
 
+    # --- motors on / off (executor thread) ----------------------------------------------------
+    def _on_set_motors(self, request, response):
+        on = bool(request.data)
+        with self._lock:
+            was_on = not self._limp
+            if on and not was_on:
+                self.core.hold_present()         # the next cycle latches the present position
+                self._limp = False
+            elif not on and was_on:
+                self._limp, self._limp_latched = True, False
+        n = len(self.devices)
+        if on == was_on:
+            response.message = f'motors already {"on" if on else "off"}'
+        elif on:
+            response.message = (f'motors on on {n} device(s), holding the present motor '
+                                'positions until the next command')
+        else:
+            response.message = (f'motors off on {n} device(s): limp, joint_states go on, '
+                                'commands refused until set_motors true')
+        response.success = True
+        self.get_logger().info(response.message)
+        return response
+
     # --- command path (executor thread) -------------------------------------------------------
     def _on_command(self, msg: JointState) -> None:
         now = time.monotonic()
         stamp_ns = stamp_to_ns(msg.header.stamp)
         with self._lock:
-            outcome = self.core.on_command(msg.name, msg.position, now)
+            if self._limp:
+                outcome = CommandOutcome(False, 'motors off (~/set_motors false): command not '
+                                         'applied; call ~/set_motors true first')
+            else:
+                outcome = self.core.on_command(msg.name, msg.position, now)
             if stamp_ns > 0:
                 latency = (self.get_clock().now().nanoseconds - stamp_ns) * 1e-9
                 self._stats.latencies.append(latency)
@@ -320,13 +356,22 @@ class SimDriverNode(Node):
         th1 = np.asarray(m.theta1, dtype=float)
         th2 = np.asarray(m.theta2, dtype=float)
         with self._lock:
+            limp, latch = self._limp, self._limp and not self._limp_latched
+            self._limp_latched = self._limp
             # hold = keep the motors where they are
-            targets = self.core.step(now, hold_position(th1, th2))
+            targets = None if limp else self.core.step(now, hold_position(th1, th2))
             alpha = self._alpha
             velocity_true = self._velocity_true
-        self.robot.set_command(targets.r, targets.d)
-        for ev in targets.events:
-            self.get_logger().warning(ev)
+        if latch:
+            # motors off: unpowered, modelled as not backdriven (gearbox friction holds them,
+            # as the emulator's plant): the references freeze at the measured motor positions
+            d_max = np.asarray(self.core.gate.d_max, dtype=float)
+            self.robot.set_command(hold_position(th1, th2),
+                                   np.clip((th1 - th2) / 2.0, 0.0, d_max))
+        elif targets is not None:
+            self.robot.set_command(targets.r, targets.d)
+            for ev in targets.events:
+                self.get_logger().warning(ev)
         # velocities: finite difference of the measured positions, exponentially smoothed (as a
         # real driver)
         pos = np.vstack([q, th1, th2])
@@ -340,6 +385,8 @@ class SimDriverNode(Node):
         current = np.asarray(m.motor_current, dtype=float).reshape(len(self.devices), -1)
         if current.shape[1] == 1:
             current = np.hstack([current, current])
+        if limp:
+            current = np.zeros_like(current)          # unpowered
         tau = np.asarray(m.tau, dtype=float)
         position, velocity, effort = [], [], []
         for i in range(len(self.devices)):

@@ -241,20 +241,38 @@ def test_two_controllers_one_per_joint_learn_at_once(procs, client, tmp_path):
         assert names == {f'{dev}_shaft_joint', f'{dev}_stiffness_virtual_joint'}
 
 
+STARVED = ('joint states stale', 'joint states have a gap')
+
+
+def call_trial(client, retries=1):
+    """
+    Call ``~/run_trial``; once more when the machine starved the driver (stale or gappy states).
+
+    Such a trial is aborted and not learned from (k does not advance), which is the controller
+    doing its job; the tests using this check what comes after, not the machine's load.
+    """
+    ok, r = call(client, 'run_trial')
+    while retries > 0 and not ok and any(s in (r.get('reason') or '') for s in STARVED):
+        print('trial starved by the machine, once more:', r.get('reason'))
+        retries -= 1
+        ok, r = call(client, 'run_trial')
+    return ok, r
+
+
 def test_restart_resumes_with_stored_feedforward(procs, client, tmp_path):
     params = write_params(tmp_path)
     procs.start('sim_driver', SIM, params)
     procs.start('controller', CONTROLLER, params)
     wait_for_driver(client, procs)
     for k in (1, 2, 3):
-        ok, r = call(client, 'run_trial')
+        ok, r = call_trial(client)
         assert ok and r['k'] == k, r
     procs.stop('controller', signal.SIGKILL)
     procs.start('controller', CONTROLLER, params)
     # a fresh participant: the old client still lists the killed server until its DDS lease expires
     with TriggerClient('e2e_after_restart') as fresh:
         wait_for_driver(fresh, procs)
-        ok, r = call(fresh, 'run_trial')
+        ok, r = call_trial(fresh)
     assert ok and r['k'] == 4, r
     task_dir = Path(r['bag']).parents[1]
     with np.load(task_dir / 'iter_00003.npz') as z:

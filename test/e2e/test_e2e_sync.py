@@ -64,6 +64,12 @@ DURATION = math.pi                 # one period of (29)
 RATE = 200.0
 PERIOD = 1.0 / RATE
 NODES = ('controller', 'controller_j2')
+# realtime_priority of every loop process (driver and both controllers, as config/hardware/
+# qbmove_hardware.yaml): three 200 Hz loops on 2 cores.  Without it (SOFT_ILC_SYNC_RT=0) commands
+# of the split group act a cycle later than predicted on 4-24 % of the samples of trials 2-5 and
+# E(5) comes out +13 ... +97 % above one process; with it 0 mispredicted samples, E(5) within 1 %.
+# Where SCHED_FIFO is refused (no CAP_SYS_NICE) the nodes warn and run normally.
+RT = int(os.environ.get('SOFT_ILC_SYNC_RT', '50'))
 
 
 def write_params(tmp_path, storage, split: bool) -> Path:
@@ -82,6 +88,9 @@ def write_params(tmp_path, storage, split: bool) -> Path:
                  'state_timeout': 0.5, 'auto_update': True, 'record': True,
                  'storage_dir': str(storage)})
     driver = dict(flat['sim_driver'], initial_position=[0.0, 0.0])
+    if RT:
+        base['realtime_priority'] = RT
+        driver['realtime_priority'] = RT
     doc = {'sim_driver': {'ros__parameters': driver}}
     if not split:
         doc['controller'] = {'ros__parameters': base}
@@ -209,10 +218,6 @@ def call_apart(nodes, gap):
     return go, threads, replies
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    'issue 12 open: E(5) of two synchronized processes not reliably within 10 % of one process'
-    ' on a loaded 2-core machine: with three loop processes more commands act a cycle later'
-    ' than predicted (mispredicted samples), in every trial k <= 5 (see the closing note)'))
 def test_two_synchronized_controllers_start_together_learn_like_one_and_abort_together(
         procs, ros_domain, tmp_path):
     # reference: ONE controller process of both joints

@@ -55,7 +55,7 @@ from soft_ilc_ros.qbmove.commands import activate_payload, Command
 from soft_ilc_ros.qbmove.emulator import Faults, FirstOrderPlant, QbmoveEmulator, serve_pty
 from soft_ilc_ros.qbmove.errors import QbmoveError
 from soft_ilc_ros.qbmove.units import rad_per_tick, rad_to_ticks
-from std_srvs.srv import Trigger
+from std_srvs.srv import SetBool, Trigger
 
 pytestmark = pytest.mark.ros
 IDS = (1, 2, 3)
@@ -544,3 +544,33 @@ def test_a_blocking_publish_never_holds_up_the_bus_loop(emulator, ros, monkeypat
     loop = wait_for(lambda: (s := probe.diag_status('loop')) and int(
         s[2].get('publish_dropped', 0)) > 50 and s, 5.0)
     assert loop and float(loop[2]['max_publish_time']) >= 1.0, loop
+
+
+def test_set_motors_service_limp_reading_on_and_holding(emulator, ros):
+    """``~/set_motors`` over DDS and a pty: off while joint_states go on, on holding in place."""
+    emu, link = emulator['emu'], emulator['link']
+    make_driver(ros, link, autostart=True)
+    probe = Probe(ros['ctx'])
+    ros['add'](probe.node)
+    motors = probe.node.create_client(SetBool, '/qbmove_driver/set_motors')
+    assert wait_for(lambda: active(emu) == [True] * 3)
+    reply = probe.call(motors, SetBool.Request(data=False))
+    assert reply.success and 'motors off on 3 device(s)' in reply.message, reply.message
+    assert active(emu) == [False] * 3
+    emu.place(1, 0.35, 0.25, 0.3)                     # moved by hand while limp
+    assert wait_for(lambda: abs(js_by_name(probe.joint_state())['qbmove1_shaft_joint'][0]
+                                - 0.3) < 2e-3)
+    inputs = emu.device(1).inputs
+    probe.send(['qbmove1_shaft_joint'], [-0.4])      # refused while the motors are off
+    time.sleep(0.6)                                   # > two activation checks per device
+    assert emu.device(1).inputs == inputs and active(emu) == [False] * 3
+    assert wait_for(lambda: (_diag(probe, 'loop') or (0, ''))[0] == 1)
+    assert 'motors off on request' in _diag(probe, 'loop')[1]
+    reply = probe.call(motors, SetBool.Request(data=True))
+    assert reply.success and 'holding the present motor positions' in reply.message
+    assert active(emu) == [True] * 3
+    m1, m2, _ = emu.measurement_ticks(1)
+    assert wait_for(lambda: abs(emu.device(1).inputs[0] - m1) <= 4
+                    and abs(emu.device(1).inputs[1] - m2) <= 4)
+    probe.send(['qbmove1_shaft_joint'], [-0.4])
+    assert wait_for(lambda: emu.device(1).inputs == (rad_to_ticks(-0.4),) * 2)

@@ -54,7 +54,14 @@ Q0 = 0.1
 K_HAND = 20.0
 
 
-def test_teach_records_a_hand_moved_driver(ros_domain):
+@pytest.mark.parametrize('mode', ['hold', 'off'])
+def test_teach_records_a_hand_moved_driver(ros_domain, mode):
+    """
+    Record a hand-moved driver in ``hold`` and ``off`` mode.
+
+    ``hold``: the joint soft through ``command``; ``off``: softened, then motors switched off
+    through the driver's ``~/set_motors`` for the recording and on again at the end.
+    """
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     driver = SimDriverNode(context=ctx, parameter_overrides=[
@@ -69,6 +76,7 @@ def test_teach_records_a_hand_moved_driver(ros_domain):
     r_start = float(robot.r[0])
     path = waypoint_path([[Q0], [0.6]], segment_time=1.5, hold=0.3)
     started = threading.Event()
+    limp_seen = []
     stop_hand = threading.Event()
     t_hand = []
 
@@ -87,8 +95,9 @@ def test_teach_records_a_hand_moved_driver(ros_domain):
     hand_thread.start()
     try:
         t, q, devices = cli_ros.record_demonstration(
-            duration=path.duration + 0.8, mode='hold', d_min=0.0, rate=50.0, wait=10.0,
-            on_sample=lambda n: started.set())
+            duration=path.duration + 0.8, mode=mode, d_min=0.0, rate=50.0, wait=10.0,
+            on_sample=lambda n: (started.set(), limp_seen.append(driver._limp)))
+        limp_after = driver._limp
         # the driver got the hold: minimum stiffness, the motors' mean where it was
         d_now, r_now = float(robot.d[0]), float(robot.r[0])
     finally:
@@ -98,6 +107,12 @@ def test_teach_records_a_hand_moved_driver(ros_domain):
         driver.destroy_node()
         rclpy.try_shutdown(context=ctx)
     assert devices == [DEVICE]
+    if mode == 'off':
+        # limp for most of the recording (after the 0.5 s soften), on again at the end
+        assert sum(limp_seen) > 0.6 * len(limp_seen), (sum(limp_seen), len(limp_seen))
+        assert not limp_seen[0] and not limp_after
+    else:
+        assert not any(limp_seen)
     assert abs(d_now) < 1e-3, d_now
     assert abs(r_now - r_start) < 2e-3, (r_now, r_start)
     # about the driver's 200 Hz over the recording (loose bound: a loaded machine)

@@ -33,6 +33,7 @@ A static plant q = r + w(t) (w unknown) with position-only gains K_on = [kp, 0],
 K_off = [ko, 0] gives the exact error recursion e^{k+1} = (1 - ko)/(1 + kp) e^k, which the
 plain law must reproduce to rounding.
 """
+import gc
 import tracemalloc
 from types import SimpleNamespace
 
@@ -283,10 +284,14 @@ def test_memory_does_not_grow_with_iterations(tmp_path):
         L.update()
     for _ in range(3):
         one()
+    # retained memory, not garbage the collector has not visited yet: how often it runs depends
+    # on what the process did before (a suite run in one process: 3.9 MB pending once)
+    gc.collect()
     tracemalloc.start()
     base, _ = tracemalloc.get_traced_memory()
     for _ in range(20):
         one()
+    gc.collect()
     now, _ = tracemalloc.get_traced_memory()
     tracemalloc.stop()
     # 20 iterations of 4001 x 3 samples would hold > 20 * 4001 * 3 * 8 * 5 bytes = 9.6 MB

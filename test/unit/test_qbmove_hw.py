@@ -308,3 +308,43 @@ def test_firmware_watchdog_motors_off_found_reported_and_reactivated():
         assert hw.fatal is None
     finally:
         hw.close()
+
+
+def test_set_motors_off_keeps_reading_refuses_commands_and_on_holds_in_place(rig):
+    """~/set_motors: limp while the loop reads on; back on where the hand left the joint."""
+    emu, hw, _ = rig
+    with pytest.raises(StateError, match='not active'):
+        hw.set_motors(False)
+    hw.configure()
+    samples = []
+    hw.activate(samples.append)
+    assert hw.command(['qbmove1_shaft_joint'], [0.2]).ok
+    assert wait_for(lambda: emu.device(1).inputs == (rad_to_ticks(0.2),) * 2)
+    assert 'motors off on 2 device(s)' in hw.set_motors(False)
+    assert not emu.device(1).active and not emu.device(2).active
+    assert hw.set_motors(False) == 'motors already off'
+    n0, inputs0 = len(samples), emu.device(1).inputs
+    # a person moves the unpowered joint: the driver reports it, writes nothing, and the
+    # activation check (every 0.25 s per device) does not take the motors off for a fault
+    emu.place(1, 0.5, 0.4, 0.45)
+    time.sleep(3 * 0.25 * 2)
+    assert len(samples) > n0 + 100
+    q, th1, th2 = samples[-1].position[:3]
+    assert th1 == pytest.approx(0.5, abs=2e-3) and th2 == pytest.approx(0.4, abs=2e-3)
+    assert emu.device(1).inputs == inputs0            # no reference written while off
+    assert all(h.motors_found_off == 0 and h.state == 'ok' for h in hw.health)
+    out = hw.command(['qbmove1_shaft_joint'], [0.0])
+    assert not out.ok and 'motors off' in out.reason and 'set_motors true' in out.reason
+    loop = hw.diagnostics()[0]
+    assert loop.level == 1 and 'motors off on request' in loop.message
+    assert loop.values['motors_on'] == 'False' and loop.values['active'] == 'True'
+    # on again: activation path, holding the present motor positions (no jump to 0.2 rad)
+    assert 'holding the present motor positions' in hw.set_motors(True)
+    assert emu.device(1).active and emu.device(2).active
+    m1, m2, _ = emu.measurement_ticks(1)
+    assert wait_for(lambda: abs(emu.device(1).inputs[0] - m1) <= 4
+                    and abs(emu.device(1).inputs[1] - m2) <= 4)
+    assert hw.diagnostics()[0].values['motors_on'] == 'True'
+    assert hw.command(['qbmove1_shaft_joint'], [-0.1]).ok
+    assert wait_for(lambda: emu.device(1).inputs == (rad_to_ticks(-0.1),) * 2)
+    assert hw.fatal is None

@@ -133,10 +133,13 @@ def plot_error(iterations, path, baseline_E: float | None = None, title: str = '
         k = _ks(its)
         E = np.array([float(it.E) for it in its])
         k_all += k.tolist()
-        ax.plot(k, E, 'o-', color=color, ms=4, lw=1.5,
-                label='ILC, E(k)' if label is None else f'{label}, E(k)')
-        if len(E) > 1 and E[0] > 0:
-            red = 100.0 * (E[0] - E[-1]) / E[0]
+        red = 100.0 * (E[0] - E[-1]) / E[0] if len(E) > 1 and E[0] > 0 else None
+        name = 'ILC, E(k)' if label is None else f'{label}, E(k)'
+        if red is not None and len(series) > 1:
+            # several lines end close together: their final figures go in the legend
+            name += f': E({k[-1]}) = {E[-1]:.3g} rad, {red:.0f} % below E({k[0]})'
+        ax.plot(k, E, 'o-', color=color, ms=4, lw=1.5, label=name)
+        if red is not None and len(series) == 1:
             ax.annotate(f'E({k[-1]}) = {E[-1]:.3g} rad\n{red:.0f} % below E({k[0]})',
                         xy=(k[-1], E[-1]), xytext=(-10, 45), textcoords='offset points',
                         ha='right', fontsize=9, arrowprops={'arrowstyle': '->', 'color': 'gray'})

@@ -75,6 +75,7 @@ ENCLAVES = {
     'sim_driver': '/soft_ilc_ros/sim_driver',
     'qbmove_driver': '/soft_ilc_ros/qbmove_driver',
     'soft-ilc': '/soft_ilc_ros/operator',
+    'soft-ilc teach': '/soft_ilc_ros/teacher',
 }
 CA_COMMON_NAME = 'sros2CA'
 VALIDITY_DAYS = 3650

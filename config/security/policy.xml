@@ -209,6 +209,7 @@
             <topic>/clock</topic>
           </topics>
           <services reply="ALLOW">
+            <service>~/set_motors</service>
             <service>~/describe_parameters</service>
             <service>~/get_parameter_types</service>
             <service>~/get_parameters</service>
@@ -234,6 +235,7 @@
           </topics>
           <services reply="ALLOW">
             <service>~/get_info</service>
+            <service>~/set_motors</service>
             <service>~/describe_parameters</service>
             <service>~/get_parameter_types</service>
             <service>~/get_parameters</service>
@@ -241,6 +243,27 @@
             <service>~/set_parameters</service>
             <service>~/set_parameters_atomically</service>
             <service>~/get_type_description</service>
+          </services>
+        </profile>
+      </profiles>
+    </enclave>
+    <!-- the teacher: `soft-ilc teach` over ROS (its node name is soft_ilc_teach_<pid>): reads the
+         joint states, commands the hold at minimum stiffness, switches the drivers' motors off
+         and on (mode off).  It moves the robot, so it is not the operator's enclave. -->
+    <enclave path="/soft_ilc_ros/teacher">
+      <profiles>
+        <profile ns="/" node="soft_ilc_teach_*">
+          <topics publish="ALLOW">
+            <topic>command</topic>
+            <topic>/rosout</topic>
+            <topic>/parameter_events</topic>
+          </topics>
+          <topics subscribe="ALLOW">
+            <topic>joint_states</topic>
+          </topics>
+          <services request="ALLOW">
+            <service>/sim_driver/set_motors</service>
+            <service>/qbmove_driver/set_motors</service>
           </services>
         </profile>
       </profiles>

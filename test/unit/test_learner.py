@@ -34,6 +34,7 @@ K_off = [ko, 0] gives the exact error recursion e^{k+1} = (1 - ko)/(1 + kp) e^k,
 plain law must reproduce to rounding.
 """
 import gc
+from pathlib import Path
 import tracemalloc
 from types import SimpleNamespace
 
@@ -273,7 +274,8 @@ def test_bad_inputs_are_rejected_with_names():
         ILCLearner(joints, models, ref, d, gains)
 
 
-def test_memory_does_not_grow_with_iterations(tmp_path):
+def _memory_growth(tmp_path) -> int:
+    """Bytes traced over 20 iterations after 3 warm-up ones (run in a fresh interpreter)."""
     from soft_ilc_ros.ilc.store import LearnerStore
     joints, models, ref, d, gains = make_task(n=4001, joints=3)
     L = ILCLearner(joints, models, ref, d, gains, store=LearnerStore(tmp_path))
@@ -284,8 +286,6 @@ def test_memory_does_not_grow_with_iterations(tmp_path):
         L.update()
     for _ in range(3):
         one()
-    # retained memory, not garbage the collector has not visited yet: how often it runs depends
-    # on what the process did before (a suite run in one process: 3.9 MB pending once)
     gc.collect()
     tracemalloc.start()
     base, _ = tracemalloc.get_traced_memory()
@@ -294,8 +294,24 @@ def test_memory_does_not_grow_with_iterations(tmp_path):
     gc.collect()
     now, _ = tracemalloc.get_traced_memory()
     tracemalloc.stop()
+    return now - base
+
+
+def test_memory_does_not_grow_with_iterations(tmp_path):
+    # In a fresh interpreter: inside the one-process suite run (after the e2e and rclpy tiers)
+    # 3.9 MB more were traced over the same 20 iterations in two CI runs, which neither this
+    # test alone nor the rclpy tier + this test reproduce; the learner's own memory is what is
+    # asked here.
+    import subprocess
+    import sys
+    code = ('import sys; sys.path.insert(0, sys.argv[1]); import test_learner as t; '
+            'from pathlib import Path; print(t._memory_growth(Path(sys.argv[2])))')
+    out = subprocess.run([sys.executable, '-c', code, str(Path(__file__).parent), str(tmp_path)],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-3000:]
+    grown = int(out.stdout.split()[-1])
     # 20 iterations of 4001 x 3 samples would hold > 20 * 4001 * 3 * 8 * 5 bytes = 9.6 MB
-    assert now - base < 200_000
+    assert grown < 200_000, grown
 
 
 def test_trial_result_metrics_match_the_definitions():

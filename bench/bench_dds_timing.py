@@ -53,10 +53,12 @@ Printed per case:
 Usage: ``.venv/bin/python bench/bench_dds_timing.py [--controller echo|real|both] [--duration 1.5]
 [--rates 200 500 1000] [--modes thread timer] [--real-modes thread]
 [--step-modes thread callback] [--executors single_threaded events]
-[--priority none|nice|fifo|param]
+[--driver-executor same|single_threaded|events] [--priority none|nice|fifo|param]
 [--repeat N]`` (default: everything once, about 70 s).  ``--executors``: the controller's
 ``executor`` parameter (``events`` = the fast path of :mod:`soft_ilc_ros.nodes.fast_path`; the
-echo controller then spins an EventsExecutor too); ``--priority``: start the driver and the
+echo controller then spins an EventsExecutor too); ``--driver-executor``: the sim_driver's
+``executor`` (who serves its ``command`` subscription; default: the controller's value);
+``--priority``: start the driver and the
 real controller under ``nice -n -10`` or ``chrt -f 10`` (every thread of the process; run the
 bench itself under ``chrt`` as well for the echo controller), or (``param``) with their
 ``realtime_priority`` parameter at ``PARAM_PRIORITY`` (the loop / fast-path / trial thread at
@@ -64,7 +66,9 @@ SCHED_FIFO, the other threads at SCHED_FIFO 1, memory locked, heap frozen:
 :mod:`soft_ilc_ros.realtime`; the echo controller's spinning thread likewise).  Every row also
 shows the load average when the case started.  The goals reported at the end: at 500 Hz the
 latency p99 is at most 1 ms; at 1 kHz the achieved rate is within 1 % of the target without
-overruns; on a shared machine use ``--repeat 5`` and read the medians.
+overruns; on a shared machine use ``--repeat 5`` and read the medians.  The configuration that
+reaches them here: ``--controller real --step-modes callback --executors events --priority
+param`` (controller and driver on their fast paths, both at ``realtime_priority`` 50).
 """
 from __future__ import annotations
 
@@ -189,7 +193,8 @@ def priority_args(priority: str) -> list:
 
 
 def run_case(rate: float, mode: str, duration: float, params: Path, domain: int,
-             executor: str = 'single_threaded', priority: str = 'none') -> dict:
+             executor: str = 'single_threaded', priority: str = 'none',
+             driver_executor: str = 'single_threaded') -> dict:
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONPATH=str(ROOT))
     # private namespace: other robots on this domain do not interfere
     ns = f'/bench_dds_{os.getpid()}'
@@ -197,7 +202,7 @@ def run_case(rate: float, mode: str, duration: float, params: Path, domain: int,
         [*priority_prefix(priority), *DRIVER, '--ros-args', '-r',
          f'__ns:={ns}', '--params-file', str(params),
          '-p', f'rate:={rate:.1f}', '-p', f'loop_mode:={mode}', '-p', 'timing_report_period:=30.0',
-         *priority_args(priority), '--log-level', 'warn'],
+         '-p', f'executor:={driver_executor}', *priority_args(priority), '--log-level', 'warn'],
         env=env, cwd=str(ROOT), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     ctx = Context()
     rclpy.init(context=ctx, domain_id=domain)
@@ -279,7 +284,7 @@ def real_params_file(directory: Path, rate: float, window: float) -> Path:
 
 def run_real_case(rate: float, mode: str, duration: float, tmp: Path, domain: int,
                   step_mode: str = 'thread', executor: str = 'single_threaded',
-                  priority: str = 'none') -> dict:
+                  priority: str = 'none', driver_executor: str = 'single_threaded') -> dict:
     """Run one trial of the real controller against the sim_driver; return the timing report."""
     from std_srvs.srv import Trigger
 
@@ -292,7 +297,8 @@ def run_real_case(rate: float, mode: str, duration: float, tmp: Path, domain: in
     prefix = priority_prefix(priority)
     driver = subprocess.Popen([*prefix, *DRIVER, *common,
                                '-p', f'rate:={rate:.1f}', '-p', f'loop_mode:={mode}',
-                               '-p', 'timing_report_period:=60.0'],
+                               '-p', 'timing_report_period:=60.0',
+                               '-p', f'executor:={driver_executor}'],
                               env=env, cwd=str(ROOT), stdout=subprocess.PIPE,
                               stderr=subprocess.STDOUT, text=True)
     ctrl = subprocess.Popen([*prefix, sys.executable, '-m', 'soft_ilc_ros.nodes.controller_node',
@@ -375,6 +381,9 @@ def main(argv=None) -> int:
                     choices=['thread', 'callback'], help='controller step_mode values (real)')
     ap.add_argument('--executors', nargs='+', default=['single_threaded'], choices=EXECUTORS,
                     help="controller 'executor' values (real) / the echo controller's executor")
+    ap.add_argument('--driver-executor', choices=('same',) + EXECUTORS, default='same',
+                    help="the sim_driver's 'executor' (who serves its command subscription); "
+                         "'same': the controller's")
     ap.add_argument('--priority', default='none', choices=['none', 'nice', 'fifo', 'param'],
                     help='start the driver (and the real controller) under nice -n -10 or '
                          f'chrt -f {FIFO_PRIORITY} (needs root / CAP_SYS_NICE)')
@@ -398,14 +407,15 @@ def main(argv=None) -> int:
         for kind, mode, (step, executor) in cases * max(1, args.repeat):
             for rate in args.rates:
                 load = os.getloadavg()[0]
+                drv = executor if args.driver_executor == 'same' else args.driver_executor
                 if kind == 'echo':
                     rep = run_case(rate, mode, args.duration, params, args.domain, executor,
-                                   args.priority)
+                                   args.priority, drv)
                     label = f'echo/{executor[:6]}'
                 else:
                     try:
                         rep = run_real_case(rate, mode, args.duration, Path(tmp), args.domain,
-                                            step, executor, args.priority)
+                                            step, executor, args.priority, drv)
                     except RuntimeError as exc:          # e.g. the trial aborted at once
                         rep = {'trial': {'error': str(exc)[:200]}, 'rx_rate_hz': float('nan')}
                     label = f'{step}/{executor[:6]}'
@@ -416,7 +426,8 @@ def main(argv=None) -> int:
     nan = float('nan')
     print(f'\nsim_driver <-> controller over DDS (loopback), {len(JOINTS)} joints, '
           f'{args.duration:g} s window per case, {os.cpu_count()} CPUs, priority '
-          f'{args.priority}, load average {os.getloadavg()[0]:.1f} at the end')
+          f'{args.priority}, driver executor {args.driver_executor}, load average '
+          f'{os.getloadavg()[0]:.1f} at the end')
     print('ctrl: echo/<executor> or <step_mode>/<executor> of the real controller; load: the '
           '1-min load average when the case started')
     hdr = (f'{"ctrl":17s}{"loop":7s}{"target":>7s}{"driver":>8s}{"err":>7s}{"jit p50":>8s}'

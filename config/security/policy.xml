@@ -219,6 +219,16 @@
             <service>~/get_type_description</service>
           </services>
         </profile>
+        <!-- executor: events: the fast-path node of sim_driver (nodes/fast_path.py) -->
+        <profile ns="/" node="sim_driver_loop">
+          <topics publish="ALLOW">
+            <topic>/parameter_events</topic>
+          </topics>
+          <topics subscribe="ALLOW">
+            <topic>command</topic>
+            <topic>/clock</topic>
+          </topics>
+        </profile>
       </profiles>
     </enclave>
     <enclave path="/soft_ilc_ros/qbmove_driver">
@@ -244,6 +254,15 @@
             <service>~/set_parameters_atomically</service>
             <service>~/get_type_description</service>
           </services>
+        </profile>
+        <!-- executor: events: the fast-path node of qbmove_driver (nodes/fast_path.py) -->
+        <profile ns="/" node="qbmove_driver_loop">
+          <topics publish="ALLOW">
+            <topic>/parameter_events</topic>
+          </topics>
+          <topics subscribe="ALLOW">
+            <topic>command</topic>
+          </topics>
         </profile>
       </profiles>
     </enclave>

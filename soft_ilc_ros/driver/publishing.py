@@ -78,6 +78,7 @@ class LatestPublisher:
         self._item = None
         self._full = False
         self._stop = False
+        self._done = 0                           # number (offered) of the last item handled
         self.offered = 0
         self.published = 0
         self.dropped = 0
@@ -86,15 +87,27 @@ class LatestPublisher:
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
         self._thread.start()
 
-    def offer(self, item: Any) -> bool:
-        """Leave ``item`` for the publisher thread; False if it replaced an untaken item."""
+    def offer(self, item: Any, handoff: float = 0.0) -> bool:
+        """
+        Leave ``item`` for the publisher thread; False if it replaced an untaken item.
+
+        ``handoff`` > 0: then wait until the publisher thread has published it (or failed
+        to), at most ``handoff`` seconds.  The caller waits without the GIL, so the publisher
+        thread runs at once instead of sharing the GIL with the caller's next Python code (in
+        CPython the two would take turns, and the sample would go out only after both); the
+        wait is bounded, so a publisher thread stuck in a send still cannot hold the caller up
+        longer than that.
+        """
         with self._cond:
             replaced = self._full
             self._item, self._full = item, True
             self.offered += 1
+            seq = self.offered
             if replaced:
                 self.dropped += 1
-            self._cond.notify()
+            self._cond.notify_all()
+            if handoff > 0.0 and not self._stop:
+                self._cond.wait_for(lambda: self._done >= seq or self._stop, handoff)
         return not replaced
 
     def _run(self) -> None:
@@ -105,6 +118,7 @@ class LatestPublisher:
                 if self._stop:
                     return
                 item, self._item, self._full = self._item, None, False
+                seq = self.offered
             t0 = self._clock()
             try:
                 self._publish(item)
@@ -119,6 +133,8 @@ class LatestPublisher:
             dt = self._clock() - t0
             with self._cond:
                 self.max_publish_time = max(self.max_publish_time, dt)
+                self._done = seq
+                self._cond.notify_all()          # an offer(handoff=...) waiting for it
 
     def stats(self) -> dict:
         """Counters since the start: offered, published, dropped, errors, max_publish_time [s]."""

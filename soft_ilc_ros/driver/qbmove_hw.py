@@ -123,7 +123,8 @@ import numpy as np
 
 from soft_ilc_ros.errors import ConfigError, StateError
 from soft_ilc_ros.model.spring import QbmoveSpring
-from soft_ilc_ros.params.schema import check_value, ParamSpec, realtime_priority_spec
+from soft_ilc_ros.params.schema import (check_value, driver_executor_spec, ParamSpec,
+                                        realtime_priority_spec)
 from soft_ilc_ros.qbmove.bus import DeviceCounters, QbmoveBus
 from soft_ilc_ros.qbmove.device import QbmoveDevice
 from soft_ilc_ros.qbmove.errors import QbmoveConnectionError, QbmoveError
@@ -209,6 +210,7 @@ QBMOVE_DRIVER_SCHEMA: tuple[ParamSpec, ...] = (
               'Largest retry delay (s) of the recovery backoff (>= recovery_interval)',
               min=0.01, max=600.0),
     realtime_priority_spec(DEFAULT_REALTIME_PRIORITY, 'bus loop thread'),
+    driver_executor_spec(),
 )
 _SPECS = {spec.name: spec for spec in QBMOVE_DRIVER_SCHEMA}
 
@@ -243,6 +245,7 @@ class QbmoveDriverSettings:
     recovery_interval: float = 0.2
     recovery_interval_max: float = 2.0
     realtime_priority: int = DEFAULT_REALTIME_PRIORITY
+    executor: str = 'single_threaded'
 
     def __post_init__(self):
         set_ = object.__setattr__

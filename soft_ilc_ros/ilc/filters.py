@@ -111,6 +111,29 @@ class VelocityFilter:
         self._q_prev = q
         return self._v.copy()
 
+    def step_unchecked(self, q: np.ndarray) -> np.ndarray:
+        """
+        :meth:`step` for a position the caller has checked: a finite float array (J,).
+
+        The control step's path (no conversion, shape or finiteness check); returns the
+        filter's own state array, which the next step replaces (rebinds) but never changes.
+        """
+        self._v = self._a * self._v + self._b * (q - self._q_prev)
+        self._q_prev = q
+        return self._v
+
+    def predict(self, dq: np.ndarray, horizon: int) -> np.ndarray:
+        """
+        Velocity estimate after ``horizon`` more samples, each moving the position by ``dq``.
+
+        The closed form of ``horizon`` steps from the present state (fed ``q_prev + i dq``):
+        ``v_h = a^h v + b dq (1 - a^h) / (1 - a)``, the filter left unchanged.
+        """
+        if horizon <= 0:
+            return self._v.copy()
+        ah = self._a ** int(horizon)
+        return ah * self._v + (self._b * (1.0 - ah) / (1.0 - self._a)) * dq
+
     def filter(self, q, qd0=None) -> np.ndarray:  # noqa: A003 (the filter's own verb)
         """Run the causal filter over a record ``q`` (N, J) from ``q[0]`` (velocity ``qd0``: 0)."""
         q = np.asarray(q, dtype=float)
@@ -195,10 +218,13 @@ def predict_state(velocity_filter, q, q_prev, qd, horizon: int):
     q_pred, qd_pred : ndarray (J,)
 
     """
-    f = copy.copy(velocity_filter)      # step() rebinds its state arrays: a shallow copy is safe
     q = np.asarray(q, float)
     dq = q - np.asarray(q_prev, float)
-    qd = np.asarray(qd, float)
+    if horizon <= 0:
+        return q, np.asarray(qd, float)
+    if isinstance(velocity_filter, VelocityFilter) and np.array_equal(velocity_filter._q_prev, q):
+        return q + horizon * dq, velocity_filter.predict(dq, horizon)     # closed form
+    f = copy.copy(velocity_filter)      # step() rebinds its state arrays: a shallow copy is safe
     for i in range(1, horizon + 1):
         qd = f.step(q + i * dq)
     return q + horizon * dq, qd

@@ -565,6 +565,17 @@ class ILCLearner:
         r_ff = self._r_ff[idx]
         return r_ff + r_fb, r_ff.copy(), r_fb
 
+    def online_command(self, idx: int, q: np.ndarray, qd: np.ndarray):
+        """
+        :meth:`online` for the control step: ``(r, r_fb)`` from float arrays (J,).
+
+        The same law, r = r_ff^k + K_on(t_idx) e (24), with the two error components applied
+        column by column (no stacked error array, no copy of r_ff).
+        """
+        K = self.K_on[idx]                                                   # (J, 2)
+        r_fb = K[:, 0] * (self.qhat[idx] - q) + K[:, 1] * (self.qhat_d_online[idx] - qd)
+        return self._r_ff[idx] + r_fb, r_fb
+
     def finish_trial(self, q, qd, r_applied, aborted: bool = False,
                      reason: str = '') -> TrialResult:
         """

@@ -732,7 +732,7 @@ class TrialEngine:
         limit = self.trial_abort_error if trial else self.abort_error
         if limit is None:
             return
-        err = float(np.max(e_abs))
+        err = float(e_abs.max())
         if err > limit:
             name = ('contact_abort_error' if trial and limit != self.abort_error
                     else 'abort_error')
@@ -788,7 +788,12 @@ class TrialEngine:
         # one filter step per grid sample; skipped samples get interpolated positions
         n_steps = j + 1 - first
         q_last = self._q_last
-        for i in range(1, n_steps + 1):
+        if n_steps == 1:                                # the usual case: one sample, q itself
+            q_prev = q_last
+            qd = self.filter.step_unchecked(q)
+            if first >= 0:
+                self.qd[first] = qd
+        for i in range(1, n_steps + 1) if n_steps != 1 else ():
             q_prev = q_last + (q - q_last) * ((i - 1) / n_steps)
             qd = self.filter.step(q_last + (q - q_last) * (i / n_steps))
             if first + i - 1 >= 0:
@@ -802,8 +807,8 @@ class TrialEngine:
         a = min(max(j + lead, 0), N - 1)
         horizon = min(a - j if j >= 0 else lead, MAX_PREDICTION)
         q_pred, qd_pred = predict_state(self.filter, q, q_prev, qd, horizon)
-        r, _, r_fb = L.online(a, q_pred, qd_pred)     # (24) at the sample it will act on
-        if not np.all(np.isfinite(r)):
+        r, r_fb = L.online_command(a, q_pred, qd_pred)   # (24) at the sample it will act on
+        if not np.isfinite(r).all():
             raise TrialAborted(f'non-finite command r = {r.tolist()} at grid sample {j} '
                                '(not sent)')
         if j >= 0:

@@ -124,6 +124,7 @@ from rclpy.task import Future
 from sensor_msgs.msg import JointState
 from soft_ilc_ros.atomic import atomic_write_text
 from soft_ilc_ros.driver.core import hold_position, joint_names
+from soft_ilc_ros.driver.joint_state_cdr import JointStateEncoder
 from soft_ilc_ros.errors import ConfigError, SoftIlcError, StateError
 from soft_ilc_ros.ilc.factory import make_engine, make_learner
 from soft_ilc_ros.ilc.identification_engine import make_identification_engine, overlay_yaml
@@ -244,6 +245,7 @@ class ControllerNode(Node):
         self.shaft_names = [joint_names(d).shaft for d in self.devices]
         self.command_names = [n for d in self.devices
                               for n in (joint_names(d).shaft, joint_names(d).stiffness)]
+        self._command_encoder = JointStateEncoder(self.command_names)
         self._motor_names = [(joint_names(d).motor_1, joint_names(d).motor_2)
                              for d in self.devices]
         self._check_stiffness_range()
@@ -295,6 +297,7 @@ class ControllerNode(Node):
         self._step_error: BaseException | None = None
         self._param_lock = threading.Lock()
         self._pending_params: dict = {}                      # accepted, applied at next trial
+        self._sim_time = bool(self.get_parameter('use_sim_time').value)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         qos = QoSProfile(depth=10)
@@ -407,6 +410,9 @@ class ControllerNode(Node):
                 return SetParametersResult(successful=False, reason=str(exc))
         with self._param_lock:
             self._pending_params.update(accepted)
+        for p in params:
+            if p.name == 'use_sim_time':        # _now() reads the system clock without it
+                self._sim_time = bool(p.value)
         return SetParametersResult(successful=True,
                                    reason='accepted: takes effect at the next trial')
 
@@ -430,27 +436,32 @@ class ControllerNode(Node):
 
     # ---------------------------------------------------------------- joint states
     def _on_joint_states(self, msg: JointState) -> None:
-        names = tuple(msg.name)
-        if self._name_cache is None or self._name_cache[0] != names:
+        names = msg.name
+        cache = self._name_cache
+        if cache is None or cache[0] != names:
             lookup = {n: i for i, n in enumerate(names)}
             if not all(n in lookup for n in self.shaft_names):
                 return                         # a message without (all of) our joints
-            shaft = [lookup[n] for n in self.shaft_names]
+            shaft = np.array([lookup[n] for n in self.shaft_names], dtype=np.intp)
             motors = [(lookup.get(a), lookup.get(b)) for a, b in self._motor_names]
-            motors = motors if all(a is not None and b is not None for a, b in motors) else None
-            self._name_cache = (names, shaft, motors)
-        _, shaft, motors = self._name_cache
-        pos = np.asarray(msg.position, float)
+            if all(a is not None and b is not None for a, b in motors):
+                motors = (np.array([a for a, _ in motors], dtype=np.intp),
+                          np.array([b for _, b in motors], dtype=np.intp))
+            else:
+                motors = None
+            cache = self._name_cache = (list(names), shaft, motors)
+        _, shaft, motors = cache
+        pos = np.frombuffer(msg.position, float) if msg.position else np.empty(0)
         if len(pos) != len(names):
             return
-        vel = np.asarray(msg.velocity, float)
         q = pos[shaft]
-        if not np.all(np.isfinite(q)):
+        if not np.isfinite(q).all():
             return
-        qd = vel[shaft] if len(vel) == len(names) else np.full(len(shaft), np.nan)
+        vel = msg.velocity
+        qd = (np.frombuffer(vel, float)[shaft] if len(vel) == len(names)
+              else np.full(len(shaft), np.nan))
         if motors is not None:
-            th1 = pos[[a for a, _ in motors]]
-            th2 = pos[[b for _, b in motors]]
+            th1, th2 = pos[motors[0]], pos[motors[1]]
             motor_r, motor_d = hold_position(th1, th2), 0.5 * (th1 - th2)
         else:
             motor_r = motor_d = np.full(len(shaft), np.nan)
@@ -468,8 +479,10 @@ class ControllerNode(Node):
             self._stamps.append(stamp)
             self._latencies.append(now - stamp)
             self._seq += 1
-            self._new_sample.notify_all()
-        if self._driving is not None:
+            driving = self._driving is not None
+            if not driving:               # step_mode callback: the trial thread is woken only
+                self._new_sample.notify_all()   # when the trial ends (no GIL hand-off per state)
+        if driving:
             self._step_in_callback(stamp, q)
         if self._recording and self._side is not None:      # fast path: after the command
             self._side.submit(self._record_job(self.recorder, 'joint_states', msg,
@@ -502,6 +515,9 @@ class ControllerNode(Node):
                 self._new_sample.notify_all()
 
     def _now(self) -> float:
+        """ROS time (s): the system clock (as rcl reads it) unless ``use_sim_time``."""
+        if not self._sim_time:                 # RCL_ROS_TIME without override = system time
+            return time.time()
         return self.get_clock().now().nanoseconds * 1e-9
 
     def latest(self) -> Sample | None:
@@ -744,12 +760,12 @@ class ControllerNode(Node):
         The values the side thread publishes (reference, feedforward, feedback of each grid
         sample) are copied here, so they are those a :meth:`_send` would have published.
         """
-        msg = JointState()
-        msg.header.stamp = self._stamp_msg(cmd.stamp)
-        msg.name = self.command_names
-        r, d = cmd.r.tolist(), cmd.d.tolist()
-        msg.position = [x for pair in zip(r, d) for x in pair]
-        self._last_r = np.array(r)
+        # serialized without a message object (JointStateEncoder): the same bytes on the wire
+        pos = np.empty(2 * len(cmd.r))
+        pos[0::2], pos[1::2] = cmd.r, cmd.d
+        stamp = self._stamp_msg(cmd.stamp)
+        msg = self._command_encoder.encode(stamp.sec, stamp.nanosec, pos)
+        self._last_r = np.array(cmd.r, float)
         if not cmd.samples:
             self.pub_cmd.publish(msg)
             self._activity = f'{"homing" if cmd.phase == "homing" else "settling"} (trial {k})'
@@ -783,8 +799,9 @@ class ControllerNode(Node):
         for key, pub, msg in out:
             if pub is not self.pub_cmd:          # the command went out on the fast path
                 publish_off_loop(pub, msg)
-            if recorder is not None:
-                recorder.write(self.topic_names[key], t_ns, serialize_message(msg))
+            if recorder is not None:             # the command: already its serialized bytes
+                recorder.write(self.topic_names[key], t_ns,
+                               msg if isinstance(msg, bytes) else serialize_message(msg))
 
     def _send(self, k: int, cmd: Command) -> None:
         """Publish a command of the engine; in the trial also reference, feedforward, feedback."""

@@ -175,11 +175,13 @@ class FastPath:
         QoS of the subscription.
     executor_factory : callable, optional
         ``executor_factory(context=...)``; default ``rclpy.experimental.EventsExecutor``.
+    thread_name : str
+        Name of the fast-path thread.
 
     """
 
     def __init__(self, owner: Node, msg_type, topic: str, callback, qos,
-                 executor_factory=None):
+                 executor_factory=None, thread_name: str = 'ilc-fast-path'):
         if executor_factory is None:
             from rclpy.experimental import EventsExecutor as executor_factory
         sim_time = owner.get_parameter('use_sim_time').value
@@ -197,7 +199,7 @@ class FastPath:
         self.realtime: RealtimeResult | None = None
         self._started = threading.Event()
         self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._spin, name='ilc-fast-path', daemon=True)
+        self._thread = threading.Thread(target=self._spin, name=thread_name, daemon=True)
         self._thread.start()
         self._started.wait(2.0)
 

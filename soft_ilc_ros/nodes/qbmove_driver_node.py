@@ -97,13 +97,15 @@ import traceback
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.duration import Duration
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
+from soft_ilc_ros.driver.joint_state_cdr import JointStateEncoder
 from soft_ilc_ros.driver.publishing import LatestPublisher
 from soft_ilc_ros.driver.qbmove_hw import (QBMOVE_DRIVER_SCHEMA, QbmoveDriverSettings,
                                            QbmoveHardware)
 from soft_ilc_ros.errors import ConfigError, SoftIlcError, StateError
+from soft_ilc_ros.nodes.fast_path import FastPath
 from soft_ilc_ros.nodes.ros_common import (declare_parameters, plain_value,
                                            publish_releasing_gil, raise_priority, run_node,
                                            tighten_switch_interval)
@@ -180,10 +182,12 @@ class QbmoveDriverNode(LifecycleNode):
         self.hw: QbmoveHardware | None = None
         self._js_pub = None
         self._cmd_sub = None
+        self._cmd_fast: FastPath | None = None
         self._info_srv = None
         self._motors_srv = None
         #: why the last configure / activate failed ('' after a success): the diagnostics say it
         self._start_error = ''
+        self._encoder: JointStateEncoder | None = None     # joint_states names laid out once
         self._outbox = LatestPublisher(self._publish_now, name='qbmove_publisher',
                                        on_error=self._on_publish_error)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
@@ -224,7 +228,13 @@ class QbmoveDriverNode(LifecycleNode):
         self._start_error = ''
         self.hw = hw
         self._js_pub = self.create_lifecycle_publisher(JointState, 'joint_states', 10)
-        self._cmd_sub = self.create_subscription(JointState, 'command', self._on_command, 10)
+        if settings.executor == 'events':      # the command subscription on the fast path
+            self._cmd_fast = FastPath(self, JointState, self.resolve_topic_name('command'),
+                                      self._on_command, QoSProfile(depth=10),
+                                      thread_name='qbmove_commands')
+        else:
+            self._cmd_sub = self.create_subscription(JointState, 'command', self._on_command,
+                                                     10)
         self._info_srv = self.create_service(Trigger, '~/get_info', self._on_get_info)
         self._motors_srv = self.create_service(SetBool, '~/set_motors', self._on_set_motors)
         names = ', '.join(f'{n} (ID {i})'
@@ -274,6 +284,9 @@ class QbmoveDriverNode(LifecycleNode):
         if self.hw is not None:
             self.hw.close()
             self.hw = None
+        fast, self._cmd_fast = self._cmd_fast, None
+        if fast is not None:
+            fast.close()
         for attr, destroy in (('_js_pub', self.destroy_lifecycle_publisher),
                               ('_cmd_sub', self.destroy_subscription),
                               ('_info_srv', self.destroy_service),
@@ -295,6 +308,10 @@ class QbmoveDriverNode(LifecycleNode):
         outbox = getattr(self, '_outbox', None)
         if outbox is not None:
             outbox.close()
+        fast = getattr(self, '_cmd_fast', None)
+        if fast is not None:
+            self._cmd_fast = None
+            fast.close()
         super().destroy_node()
 
     # ------------------------------------------------------------------ data path
@@ -307,14 +324,13 @@ class QbmoveDriverNode(LifecycleNode):
             return
         hw = self.hw
         age = max(0.0, hw.clock() - smp.stamp) if hw is not None else 0.0
-        msg = JointState()
-        msg.header.stamp = (self.get_clock().now() - Duration(nanoseconds=int(age * 1e9))).to_msg()
-        msg.name = smp.names
-        msg.position = smp.position
-        msg.velocity = smp.velocity
-        msg.effort = smp.effort
+        t_ns = self.get_clock().now().nanoseconds - int(age * 1e9)
+        enc = self._encoder
+        if enc is None or enc.names != list(smp.names):     # serialized without a message
+            enc = self._encoder = JointStateEncoder(smp.names)
         try:
-            publish_releasing_gil(pub, msg)
+            publish_releasing_gil(pub, enc.encode_ns(t_ns, smp.position, smp.velocity,
+                                                     smp.effort))
         except Exception:  # noqa: BLE001 - Ctrl-C / SIGTERM shut the context down under the loop
             if self.context.ok():
                 raise

@@ -260,6 +260,9 @@ def publish_releasing_gil(publisher, msg) -> bool:
     """
     Publish ``msg`` with ``publisher`` without holding the GIL while the middleware sends it.
 
+    ``msg`` is a message of the publisher's type or its serialized bytes (e.g. from
+    :class:`soft_ilc_ros.driver.joint_state_cdr.JointStateEncoder`).
+
     rclpy's ``Publisher.publish`` keeps the GIL for the whole ``rcl_publish`` call; when the
     DataWriter blocks there (measured with rmw_fastrtps: ~0.3 s while a new reader is matched
     shortly after another one was SIGKILLed, see bench/bench_peer_kill.py), every Python thread
@@ -287,7 +290,7 @@ def publish_releasing_gil(publisher, msg) -> bool:
     if fn is None:
         publisher.publish(msg)
         return True
-    data = serialize_message(msg)
+    data = msg if isinstance(msg, bytes) else serialize_message(msg)
     buf = ctypes.create_string_buffer(data, len(data))
     raw = _SerializedMessage(ctypes.cast(buf, ctypes.c_void_p), len(data), len(data))
     with publisher.handle:
@@ -419,6 +422,10 @@ def raise_priority(increment: int = 10, floor: int | None = None) -> bool:
     return True
 
 
+#: Shortest GIL switch interval :func:`tighten_switch_interval` sets (s).
+MIN_SWITCH_INTERVAL = 1e-4
+
+
 def tighten_switch_interval(period: float, fraction: float = 0.05) -> float:
     """
     Lower the interpreter's GIL switch interval to ``fraction * period`` (never raise it).
@@ -427,7 +434,7 @@ def tighten_switch_interval(period: float, fraction: float = 0.05) -> float:
     within a small part of its period even while the executor thread runs Python code; CPython's
     default switch interval is 5 ms, a whole period at 200 Hz.  Returns the interval in effect.
     """
-    interval = min(sys.getswitchinterval(), max(fraction * float(period), 1e-4))
+    interval = min(sys.getswitchinterval(), max(fraction * float(period), MIN_SWITCH_INTERVAL))
     sys.setswitchinterval(interval)
     return interval
 

@@ -89,7 +89,6 @@ from __future__ import annotations
 from collections import deque
 import json
 import math
-import sys
 import threading
 import time
 
@@ -101,11 +100,13 @@ from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from soft_ilc_ros.driver.core import CommandOutcome, DriverCore, hold_position, state_joint_names
+from soft_ilc_ros.driver.joint_state_cdr import JointStateEncoder
 from soft_ilc_ros.driver.publishing import LatestPublisher
 from soft_ilc_ros.errors import ConfigError
+from soft_ilc_ros.nodes.fast_path import FastPath
 from soft_ilc_ros.nodes.ros_common import (
-    build_joint_state, declare_parameters, ns_to_stamp, plain_value, publish_releasing_gil,
-    raise_priority, run_node, stamp_to_ns,
+    declare_parameters, ns_to_stamp, plain_value, publish_releasing_gil,
+    raise_priority, run_node, stamp_to_ns, tighten_switch_interval,
 )
 from soft_ilc_ros.params.configs import SimDriverConfig
 from soft_ilc_ros.params.schema import SIM_DRIVER_NODE, SIM_DRIVER_SCHEMA, validate_params
@@ -120,6 +121,9 @@ MAX_CATCH_UP = 0.25
 #: The thread loop catches up on missed deadlines (cycles run back to back) while it is at most
 #: this many periods late; later than that, the missed cycles are dropped (counted as overruns).
 MAX_LATE_PERIODS = 5
+#: Longest wait of the loop for the publisher thread to publish its sample, as a fraction of
+#: the period (LatestPublisher.offer): the sample goes out before the loop applies the commands.
+PUBLISH_HANDOFF = 0.25
 #: Nice decrement of the driver process (as qbmove_driver; see ros_common.raise_priority).
 DRIVER_NICE = 10
 
@@ -179,6 +183,8 @@ class SimDriverNode(Node):
         cfg, rc, n = self.config, self.config.robot, len(self.devices)
         self._lock = threading.Lock()
         self._names = state_joint_names(self.devices)
+        # joint_states serialized without a message object (the names are laid out once)
+        self._encoder = JointStateEncoder(self._names)
         self._period = 1.0 / cfg.rate
         self._velocity_true = cfg.velocity_source == 'true'
         self._alpha = float(cfg.velocity_smoothing)
@@ -192,7 +198,13 @@ class SimDriverNode(Node):
         self._pub_wrench = (self.create_publisher(WrenchStamped, 'contact_wrench', qos)
                             if self._has_obstacle else None)
         self._pub_timing = self.create_publisher(String, '~/timing', 10)
-        self._sub = self.create_subscription(JointState, 'command', self._on_command, qos)
+        # executor 'events': the command subscription on the fast path (fast_path.py)
+        self._fast = None
+        if cfg.params.get('executor', 'single_threaded') == 'events':
+            self._fast = FastPath(self, JointState, self.resolve_topic_name('command'),
+                                  self._on_command, qos, thread_name='sim_driver_commands')
+        else:
+            self._sub = self.create_subscription(JointState, 'command', self._on_command, qos)
         # motors off on request (the qbmove_driver's ~/set_motors): frozen where they are
         self._limp = False
         self._limp_latched = False
@@ -216,7 +228,7 @@ class SimDriverNode(Node):
         if cfg.loop_mode == 'thread':
             # the loop thread must get the GIL soon after its deadline even while the executor
             # thread runs Python code (default switch interval: 5 ms = 2.5 periods at 500 Hz)
-            sys.setswitchinterval(min(sys.getswitchinterval(), 0.1 * self._period))
+            tighten_switch_interval(self._period, 0.1)
             self._thread = threading.Thread(target=self._loop, name='sim_driver_loop', daemon=True)
             self._thread.start()
             self._realtime_ready.wait(2.0)
@@ -356,22 +368,9 @@ class SimDriverNode(Node):
         th1 = np.asarray(m.theta1, dtype=float)
         th2 = np.asarray(m.theta2, dtype=float)
         with self._lock:
-            limp, latch = self._limp, self._limp and not self._limp_latched
-            self._limp_latched = self._limp
-            # hold = keep the motors where they are
-            targets = None if limp else self.core.step(now, hold_position(th1, th2))
+            limp = self._limp
             alpha = self._alpha
             velocity_true = self._velocity_true
-        if latch:
-            # motors off: unpowered, modelled as not backdriven (gearbox friction holds them,
-            # as the emulator's plant): the references freeze at the measured motor positions
-            d_max = np.asarray(self.core.gate.d_max, dtype=float)
-            self.robot.set_command(hold_position(th1, th2),
-                                   np.clip((th1 - th2) / 2.0, 0.0, d_max))
-        elif targets is not None:
-            self.robot.set_command(targets.r, targets.d)
-            for ev in targets.events:
-                self.get_logger().warning(ev)
         # velocities: finite difference of the measured positions, exponentially smoothed (as a
         # real driver)
         pos = np.vstack([q, th1, th2])
@@ -388,19 +387,35 @@ class SimDriverNode(Node):
         if limp:
             current = np.zeros_like(current)          # unpowered
         tau = np.asarray(m.tau, dtype=float)
-        position, velocity, effort = [], [], []
-        for i in range(len(self.devices)):
-            position += [q[i], th1[i], th2[i]]
-            velocity += [vel[0, i], vel[1, i], vel[2, i]]
-            effort += [tau[i], current[i, 0], current[i, 1]]
+        # [q_i, theta1_i, theta2_i] per device (state_joint_names)
+        position = np.column_stack([q, th1, th2]).ravel().tolist()
+        velocity = vel.T.ravel().tolist()
+        effort = np.column_stack([tau, current]).ravel().tolist()
         force = None
         if self._pub_wrench is not None:
             # MuJoCo: the full obstacle wrench (N, N m, world frame); planar chain: |F| in x
             wrench = getattr(self.robot, 'contact_wrench', None)
             force = (np.asarray(wrench(), dtype=float) if wrench is not None
                      else float(np.sum(np.asarray(m.contact_force, dtype=float))))
+        # publish before taking the commands, as the qbmove driver does (read, publish, write);
         # never publish here: the publisher thread does (a DataWriter may block, see module doc)
-        self._outbox.offer((stamp_ns, position, velocity, effort, force))
+        self._outbox.offer((stamp_ns, position, velocity, effort, force),
+                           handoff=PUBLISH_HANDOFF * self._period)
+        with self._lock:
+            limp, latch = self._limp, self._limp and not self._limp_latched
+            self._limp_latched = self._limp
+            # hold = keep the motors where they are
+            targets = None if limp else self.core.step(now, hold_position(th1, th2))
+        if latch:
+            # motors off: unpowered, modelled as not backdriven (gearbox friction holds them,
+            # as the emulator's plant): the references freeze at the measured motor positions
+            d_max = np.asarray(self.core.gate.d_max, dtype=float)
+            self.robot.set_command(hold_position(th1, th2),
+                                   np.clip((th1 - th2) / 2.0, 0.0, d_max))
+        elif targets is not None:
+            self.robot.set_command(targets.r, targets.d)
+            for ev in targets.events:
+                self.get_logger().warning(ev)
         with self._lock:
             self._stats.record(now, time.monotonic() - now)
             self.cycles += 1
@@ -408,8 +423,8 @@ class SimDriverNode(Node):
     def _publish_state(self, item) -> None:     # publisher thread
         stamp_ns, position, velocity, effort, force = item
         try:
-            publish_releasing_gil(self._pub_js, build_joint_state(stamp_ns, self._names,
-                                                                  position, velocity, effort))
+            publish_releasing_gil(self._pub_js, self._encoder.encode_ns(stamp_ns, position,
+                                                                        velocity, effort))
             if force is not None:
                 w = WrenchStamped()
                 w.header.stamp = ns_to_stamp(stamp_ns)
@@ -455,6 +470,8 @@ class SimDriverNode(Node):
         outbox = getattr(self, '_outbox', None)
         if outbox is not None:
             outbox.close()
+        if getattr(self, '_fast', None) is not None:
+            self._fast.close()
         return super().destroy_node()
 
 

@@ -60,7 +60,7 @@ __all__ = [
     'ParamSpec', 'CONTROLLER_SCHEMA', 'ROBOT_SCHEMA', 'SIM_DRIVER_SCHEMA', 'SCHEMAS',
     'CONTROLLER_NODE', 'SIM_DRIVER_NODE', 'ROS_TYPE_IDS', 'descriptor_fields', 'check_ros_value',
     'check_element', 'check_value', 'check_unknown', 'validate_params',
-    'REALTIME_PRIORITY_MAX', 'realtime_priority_spec',
+    'REALTIME_PRIORITY_MAX', 'realtime_priority_spec', 'driver_executor_spec',
 ]
 
 CONTROLLER_NODE = 'controller'
@@ -177,6 +177,16 @@ _NEXT = ' (settable at run time: takes effect at the next trial)'
 
 #: Highest SCHED_FIFO priority (Linux).
 REALTIME_PRIORITY_MAX = 99
+
+
+def driver_executor_spec() -> ParamSpec:
+    """Return a driver's ``executor`` parameter: who serves its ``command`` subscription."""
+    return ParamSpec('executor', 'string', 'single_threaded',
+                     "Who serves the command subscription: 'single_threaded' = the node's "
+                     "SingleThreadedExecutor, 'events' = an EventsExecutor thread on the "
+                     'internal node <name>_loop (the fast path: a command reaches the driver '
+                     'sooner; services, parameters and timers stay on the node)',
+                     choices=('single_threaded', 'events'), read_only=True)
 
 
 def realtime_priority_spec(default: int, thread: str) -> ParamSpec:
@@ -552,6 +562,7 @@ SIM_DRIVER_SCHEMA: tuple[ParamSpec, ...] = (
     _p('timing_report_period', 'double', 1.0, 'Period of the ~/timing report (s); 0 = off',
        min=0.0, max=3600.0),
     realtime_priority_spec(0, "driver's cycle thread (loop_mode thread)"),
+    driver_executor_spec(),
 ) + tuple(dataclasses.replace(s, name='robot.' + s.name) for s in ROBOT_SCHEMA
           if s.name != 'n_joints')
 

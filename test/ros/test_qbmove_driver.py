@@ -321,6 +321,24 @@ def test_hold_after_command_timeout(emulator, ros):
     assert abs(shaft - r_hold) > 500, (shaft, r_hold)      # holding q would have moved the motors
 
 
+def test_command_path_on_the_events_executor(emulator, ros):
+    """With executor events the fast path serves command; it goes with the cleanup."""
+    emu, link = emulator['emu'], emulator['link']
+    make_driver(ros, link, autostart=True, executor='events')
+    probe = Probe(ros['ctx'])
+    ros['add'](probe.node)
+
+    def subscribers():
+        return [i.node_name for i in probe.node.get_subscriptions_info_by_topic('/command')]
+    assert wait_for(lambda: subscribers() == ['qbmove_driver_loop']), subscribers()
+    probe.send(['qbmove1_shaft_joint', 'qbmove1_stiffness_virtual_joint'], [0.3, 0.1])
+    want = (rad_to_ticks(0.4), rad_to_ticks(0.2))
+    assert wait_for(lambda: emu.device(1).inputs == want), (emu.device(1).inputs, want)
+    assert probe.transition(Transition.TRANSITION_DEACTIVATE)
+    assert probe.transition(Transition.TRANSITION_CLEANUP)
+    assert wait_for(lambda: subscribers() == []), subscribers()
+
+
 def _diag(probe, name):
     return wait_for(lambda: probe.diag_status(name), 5.0)
 

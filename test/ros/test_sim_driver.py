@@ -218,8 +218,14 @@ def test_joint_states_names_units_stamps_rate(harness_factory):
             f'elastic torque tau(q - r) must be negative for q={q} < r=0.4, got {tau}'
 
 
-def test_command_moves_the_shaft(harness_factory):
-    h = harness_factory()
+@pytest.mark.parametrize('executor', ['single_threaded', 'events'])
+def test_command_moves_the_shaft(harness_factory, executor):
+    h = harness_factory(executor=executor)
+    # events: the command subscription is the fast path's (internal node), not the node's own
+    assert (h.driver._fast is not None) == (executor == 'events')
+    subs = h.probe.get_subscriptions_info_by_topic('/command')
+    assert [i.node_name for i in subs] == (['sim_driver_loop'] if executor == 'events'
+                                           else ['sim_driver'])
     assert abs(h.value('qbmove1_shaft_joint')) < 0.01
     h.send(*cmd('qbmove1', 0.5, 0.1), repeat=60)
     assert h.settle_motors('qbmove1', 0.6, 0.4)

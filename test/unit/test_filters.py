@@ -105,3 +105,34 @@ def test_zero_phase_derivative_of_polynomial():
     qd = 5 * 0.074 * t**4 - 4 * 0.393 * t**3 + 3 * 0.589 * t**2
     est = zero_phase_derivative(q[:, None], dt, cutoff_hz=15.0)[:, 0]
     assert np.max(np.abs(est - qd)) < 5e-3
+
+
+@pytest.mark.parametrize('horizon', [0, 1, 2, 5, 12])
+def test_velocity_filter_prediction_closed_form_equals_stepping(horizon):
+    """predict(dq, h): the filter stepped h times on q + i dq, in closed form, state unchanged."""
+    from soft_ilc_ros.ilc.filters import predict_state
+    rng = np.random.default_rng(horizon)
+    vf = VelocityFilter(3, 0.002, 15.0)
+    vf.reset(np.zeros(3))
+    for q in np.cumsum(rng.normal(0.0, 1e-3, (40, 3)), axis=0):
+        qd = vf.step_unchecked(np.array(q))
+    q_now, dq = vf.q_prev, rng.normal(0.0, 1e-3, 3)
+    stepped = VelocityFilter(3, 0.002, 15.0)
+    stepped.reset(q_now, qd)
+    truth = qd.copy()
+    for i in range(1, horizon + 1):
+        truth = stepped.step(q_now + i * dq)
+    np.testing.assert_allclose(vf.predict(dq, horizon), truth, rtol=1e-12, atol=1e-15)
+    q_pred, qd_pred = predict_state(vf, q_now, q_now - dq, qd, horizon)
+    np.testing.assert_allclose(q_pred, q_now + horizon * dq, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(qd_pred, truth, rtol=1e-12, atol=1e-15)
+    np.testing.assert_array_equal(vf.q_prev, q_now)          # the filter itself untouched
+    fresh = VelocityFilter(3, 0.002, 15.0)
+    fresh.reset(q_now, qd)
+    np.testing.assert_array_equal(vf.step(q_now + dq), fresh.step(q_now + dq))
+
+
+def test_step_unchecked_is_step_for_checked_input():
+    a, b = VelocityFilter(2, 0.005, 10.0), VelocityFilter(2, 0.005, 10.0)
+    for q in np.linspace([0.0, 1.0], [0.3, -0.2], 30):
+        np.testing.assert_array_equal(a.step(q), b.step_unchecked(np.array(q)))

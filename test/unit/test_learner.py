@@ -66,8 +66,12 @@ def static_trial(learner, w):
     r = q - w
     # the on-line law reproduces the same r sample by sample
     for idx in (0, len(q) // 2, len(q) - 1):
-        r_idx, _, _ = learner.online(idx, q[idx], np.zeros(learner.n_joints))
+        r_idx, r_ff, r_fb = learner.online(idx, q[idx], np.zeros(learner.n_joints))
         np.testing.assert_allclose(r_idx, r[idx])
+        # the control step's form of (24): the same r and K_on e
+        r_cmd, fb_cmd = learner.online_command(idx, q[idx], np.zeros(learner.n_joints))
+        np.testing.assert_allclose(r_cmd, r_idx, rtol=1e-14, atol=1e-15)
+        np.testing.assert_allclose(fb_cmd, r_fb, rtol=1e-14, atol=1e-15)
     return learner.finish_trial(q, np.zeros_like(q), r)
 
 
@@ -366,3 +370,19 @@ def test_paper_mode_is_the_plain_law_and_refuses_robust_options():
         RobustOptions.for_mode('plain')
     with pytest.raises(ConfigError, match=r'robust\.mode: must be one of'):
         RobustOptions(mode='fast')
+
+
+def test_online_command_is_the_online_law_with_velocity_gains():
+    """online_command (the control step's form of (24)) equals online, both error components."""
+    joints, models, ref, d, gains = make_task(joints=3)
+    rng = np.random.default_rng(7)
+    for g in gains:
+        g.K_on = np.c_[rng.uniform(0.1, 2.0, len(ref.t)), rng.uniform(0.0, 0.2, len(ref.t))]
+    L = ILCLearner(joints, models, ref, d, gains)
+    for idx in (0, 57, len(ref.t) - 1):
+        q, qd = rng.normal(0.0, 0.3, 3), rng.normal(0.0, 1.0, 3)
+        r, _, r_fb = L.online(idx, q, qd)
+        r_cmd, fb_cmd = L.online_command(idx, q, qd)
+        np.testing.assert_allclose(r_cmd, r, rtol=1e-14, atol=1e-15)
+        np.testing.assert_allclose(fb_cmd, r_fb, rtol=1e-14, atol=1e-15)
+        assert np.all(np.abs(fb_cmd) > 0)

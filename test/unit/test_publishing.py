@@ -50,6 +50,33 @@ def wait_for(pred, timeout=5.0):
     return bool(pred())
 
 
+def test_offer_with_handoff_returns_once_published_and_never_waits_longer():
+    release = threading.Event()
+    got = []
+
+    def publish(item):
+        if item == 'blocked':
+            release.wait(10.0)
+        got.append(item)
+
+    pub = LatestPublisher(publish, name='test_handoff')
+    try:
+        for i in range(50):          # each offer returns after its own item was published
+            assert pub.offer(i, handoff=5.0)
+            assert got[-1] == i
+        assert pub.stats()['dropped'] == 0
+        # a publish that blocks: the offer gives up after its handoff, the publish goes on
+        pub.offer('blocked', handoff=0.05)
+        assert not release.is_set() and got[-1] == 49
+        pub.offer('next', handoff=0.05)         # still blocked: left for later, no wait beyond
+        assert not release.is_set()
+        release.set()
+        assert wait_for(lambda: got[-2:] == ['blocked', 'next'])
+    finally:
+        release.set()
+        pub.close()
+
+
 def test_offer_never_waits_for_a_blocked_publish_and_the_newest_item_wins():
     release = threading.Event()
     got = []

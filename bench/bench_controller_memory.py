@@ -59,6 +59,7 @@ os.environ.setdefault('ROS_DOMAIN_ID', str(90 + os.getpid() % 10))
 
 import rclpy  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.serialization import serialize_message  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 
 from soft_ilc_ros.nodes.controller_node import ControllerNode  # noqa: E402
@@ -95,7 +96,7 @@ def main():
         q = ref.q[idx] + 0.01 * np.sin(ref.t[idx]) + 1e-4 * rng.standard_normal(3)
         msg.position = list(q) + [0.0] * 6
         msg.velocity = [0.0] * 9
-        node._on_joint_states(msg)
+        node._on_joint_states(serialize_message(msg))    # the raw subscription's bytes
 
     def feeder(stop):
         """One state per grid sample, each once the trial thread took the previous one."""

@@ -55,3 +55,7 @@ class TaskMismatchError(StateError):
 
 class SimulationError(SoftIlcError):
     """The physics simulation became unstable (non-finite or diverging state), state lost."""
+
+
+class CdrError(SoftIlcError, ValueError):
+    """Serialized message bytes that are not the message they claim to be (what, where, got)."""

@@ -119,13 +119,14 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallb
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.serialization import serialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 from rclpy.task import Future
 from sensor_msgs.msg import JointState
 from soft_ilc_ros.atomic import atomic_write_text
 from soft_ilc_ros.driver.core import hold_position, joint_names
-from soft_ilc_ros.driver.joint_state_cdr import JointStateEncoder
-from soft_ilc_ros.errors import ConfigError, SoftIlcError, StateError
+from soft_ilc_ros.driver.joint_state_cdr import (is_plain_cdr, JointStateDecoder,
+                                                 JointStateEncoder, JointStateView)
+from soft_ilc_ros.errors import CdrError, ConfigError, SoftIlcError, StateError
 from soft_ilc_ros.ilc.factory import make_engine, make_learner
 from soft_ilc_ros.ilc.identification_engine import make_identification_engine, overlay_yaml
 from soft_ilc_ros.ilc.store import LearnerStore
@@ -246,6 +247,7 @@ class ControllerNode(Node):
         self.command_names = [n for d in self.devices
                               for n in (joint_names(d).shaft, joint_names(d).stiffness)]
         self._command_encoder = JointStateEncoder(self.command_names)
+        self._state_decoder = JointStateDecoder()
         self._motor_names = [(joint_names(d).motor_1, joint_names(d).motor_2)
                              for d in self.devices]
         self._check_stiffness_range()
@@ -330,10 +332,10 @@ class ControllerNode(Node):
         if self.cfg.params.get('executor', 'single_threaded') == 'events':
             self._side = SideWork(name='ilc-side-publisher', on_error=self._on_side_error)
             self._fast = FastPath(self, JointState, self.resolve_topic_name('joint_states'),
-                                  self._on_joint_states, state_qos)
+                                  self._on_joint_states, state_qos, raw=True)
         else:
             self.create_subscription(JointState, 'joint_states', self._on_joint_states,
-                                     state_qos, callback_group=self._cb_state)
+                                     state_qos, callback_group=self._cb_state, raw=True)
         # the simulated obstacles' contact wrench (sim_driver), recorded into the bags
         self._wrench_topic = self.resolve_topic_name('contact_wrench')
         self.create_subscription(WrenchStamped, 'contact_wrench', self._on_contact_wrench,
@@ -435,10 +437,33 @@ class ControllerNode(Node):
         return pending
 
     # ---------------------------------------------------------------- joint states
-    def _on_joint_states(self, msg: JointState) -> None:
+    def _decode_state(self, data: bytes) -> JointStateView | None:
+        """Read a serialized joint state (raw subscription); None (and a warning) if unreadable."""
+        try:
+            return self._state_decoder.decode(data)
+        except CdrError as exc:
+            try:
+                if is_plain_cdr(data):         # read in full by the decoder: the bytes are bad
+                    raise
+                msg = deserialize_message(data, JointState)   # another encapsulation: rclpy's
+            except Exception:  # noqa: BLE001 - whatever rclpy raises: the sample is dropped
+                self.get_logger().warning(f'joint state dropped: {exc}',
+                                          throttle_duration_sec=1.0)
+                return None
+        return JointStateView(msg.header.stamp.sec, msg.header.stamp.nanosec,
+                              msg.header.frame_id, list(msg.name),
+                              *(np.asarray(x, float) for x in (msg.position, msg.velocity,
+                                                               msg.effort)))
+
+    def _on_joint_states(self, data: bytes) -> None:
+        # raw subscription: the bytes are decoded here (JointStateDecoder) and recorded as they
+        # came; rclpy builds no message object on this path
+        msg = self._decode_state(data)
+        if msg is None:
+            return
         names = msg.name
         cache = self._name_cache
-        if cache is None or cache[0] != names:
+        if cache is None or (cache[0] is not names and cache[0] != names):
             lookup = {n: i for i, n in enumerate(names)}
             if not all(n in lookup for n in self.shaft_names):
                 return                         # a message without (all of) our joints
@@ -449,23 +474,22 @@ class ControllerNode(Node):
                           np.array([b for _, b in motors], dtype=np.intp))
             else:
                 motors = None
-            cache = self._name_cache = (list(names), shaft, motors)
+            cache = self._name_cache = (names, shaft, motors)
         _, shaft, motors = cache
-        pos = np.frombuffer(msg.position, float) if msg.position else np.empty(0)
+        pos = msg.position
         if len(pos) != len(names):
             return
         q = pos[shaft]
         if not np.isfinite(q).all():
             return
         vel = msg.velocity
-        qd = (np.frombuffer(vel, float)[shaft] if len(vel) == len(names)
-              else np.full(len(shaft), np.nan))
+        qd = vel[shaft] if len(vel) == len(names) else np.full(len(shaft), np.nan)
         if motors is not None:
             th1, th2 = pos[motors[0]], pos[motors[1]]
             motor_r, motor_d = hold_position(th1, th2), 0.5 * (th1 - th2)
         else:
             motor_r = motor_d = np.full(len(shaft), np.nan)
-        stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+        stamp = msg.stamp
         if stamp == 0.0:
             stamp = self._now()
         now = self._now()
@@ -485,14 +509,12 @@ class ControllerNode(Node):
         if driving:
             self._step_in_callback(stamp, q)
         if self._recording and self._side is not None:      # fast path: after the command
-            self._side.submit(self._record_job(self.recorder, 'joint_states', msg,
+            self._side.submit(self._record_job(self.recorder, 'joint_states', data,
                                                int(stamp * 1e9)))
         elif self._recording:
-            self.recorder.write(self.topic_names['joint_states'], int(stamp * 1e9),
-                                serialize_message(msg))
+            self.recorder.write(self.topic_names['joint_states'], int(stamp * 1e9), data)
         elif self._identifying and self._ident_recorder is not None:
-            self._ident_recorder.write(self.topic_names['joint_states'], int(stamp * 1e9),
-                                       serialize_message(msg))
+            self._ident_recorder.write(self.topic_names['joint_states'], int(stamp * 1e9), data)
 
     def _step_in_callback(self, stamp: float, q) -> None:
         """Step the engine on one state and publish its command (``step_mode: callback``)."""
@@ -748,6 +770,8 @@ class ControllerNode(Node):
     def _record_job(self, recorder, topic_key: str, msg, t_ns: int):
         """Return a side-work job writing ``msg`` into the bag of ``recorder``."""
         topic = self.topic_names[topic_key]
+        if isinstance(msg, bytes):                 # already serialized (as received / sent)
+            return lambda: recorder.write(topic, t_ns, msg)
         return lambda: recorder.write(topic, t_ns, serialize_message(msg))
 
     def _on_side_error(self, exc: BaseException) -> None:

@@ -177,11 +177,13 @@ class FastPath:
         ``executor_factory(context=...)``; default ``rclpy.experimental.EventsExecutor``.
     thread_name : str
         Name of the fast-path thread.
+    raw : bool
+        Hand the callback the serialized bytes (rclpy builds no message).
 
     """
 
     def __init__(self, owner: Node, msg_type, topic: str, callback, qos,
-                 executor_factory=None, thread_name: str = 'ilc-fast-path'):
+                 executor_factory=None, thread_name: str = 'ilc-fast-path', raw: bool = False):
         if executor_factory is None:
             from rclpy.experimental import EventsExecutor as executor_factory
         sim_time = owner.get_parameter('use_sim_time').value
@@ -190,7 +192,7 @@ class FastPath:
                          start_parameter_services=False, enable_rosout=False,
                          parameter_overrides=[Parameter('use_sim_time', value=bool(sim_time))])
         self._move_clock(owner)
-        self.node.create_subscription(msg_type, topic, callback, qos)
+        self.node.create_subscription(msg_type, topic, callback, qos, raw=raw)
         self.executor = executor_factory(context=owner.context)
         self.executor.add_node(self.node)
         self._priority = owner_priority(owner)

@@ -98,15 +98,17 @@ from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from soft_ilc_ros.driver.core import CommandOutcome, DriverCore, hold_position, state_joint_names
-from soft_ilc_ros.driver.joint_state_cdr import JointStateEncoder
+from soft_ilc_ros.driver.joint_state_cdr import (is_plain_cdr, JointStateDecoder,
+                                                 JointStateEncoder, JointStateView)
 from soft_ilc_ros.driver.publishing import LatestPublisher
-from soft_ilc_ros.errors import ConfigError
+from soft_ilc_ros.errors import CdrError, ConfigError
 from soft_ilc_ros.nodes.fast_path import FastPath
 from soft_ilc_ros.nodes.ros_common import (
     declare_parameters, ns_to_stamp, plain_value, publish_releasing_gil,
-    raise_priority, run_node, stamp_to_ns, tighten_switch_interval,
+    raise_priority, run_node, tighten_switch_interval,
 )
 from soft_ilc_ros.params.configs import SimDriverConfig
 from soft_ilc_ros.params.schema import SIM_DRIVER_NODE, SIM_DRIVER_SCHEMA, validate_params
@@ -199,12 +201,15 @@ class SimDriverNode(Node):
                             if self._has_obstacle else None)
         self._pub_timing = self.create_publisher(String, '~/timing', 10)
         # executor 'events': the command subscription on the fast path (fast_path.py)
+        self._command_decoder = JointStateDecoder()
         self._fast = None
         if cfg.params.get('executor', 'single_threaded') == 'events':
             self._fast = FastPath(self, JointState, self.resolve_topic_name('command'),
-                                  self._on_command, qos, thread_name='sim_driver_commands')
+                                  self._on_command, qos, thread_name='sim_driver_commands',
+                                  raw=True)
         else:
-            self._sub = self.create_subscription(JointState, 'command', self._on_command, qos)
+            self._sub = self.create_subscription(JointState, 'command', self._on_command, qos,
+                                                 raw=True)
         # motors off on request (the qbmove_driver's ~/set_motors): frozen where they are
         self._limp = False
         self._limp_latched = False
@@ -306,9 +311,25 @@ class SimDriverNode(Node):
         return response
 
     # --- command path (executor thread) -------------------------------------------------------
-    def _on_command(self, msg: JointState) -> None:
+    def _on_command(self, data: bytes) -> None:
+        # raw subscription: decoded here (JointStateDecoder), no message object built
         now = time.monotonic()
-        stamp_ns = stamp_to_ns(msg.header.stamp)
+        try:
+            msg = self._command_decoder.decode(data)
+        except CdrError as exc:
+            try:
+                if is_plain_cdr(data):          # read in full by the decoder: the bytes are bad
+                    raise
+                ros_msg = deserialize_message(data, JointState)     # another encapsulation
+            except Exception:  # noqa: BLE001 - whatever rclpy raises: nothing applied
+                with self._lock:
+                    self.core.rejected_count += 1
+                self.get_logger().warning(f'command rejected (nothing applied): {exc}',
+                                          throttle_duration_sec=1.0)
+                return
+            msg = JointStateView(ros_msg.header.stamp.sec, ros_msg.header.stamp.nanosec, '',
+                                 list(ros_msg.name), list(ros_msg.position), (), ())
+        stamp_ns = msg.sec * 1_000_000_000 + msg.nanosec
         with self._lock:
             if self._limp:
                 outcome = CommandOutcome(False, 'motors off (~/set_motors false): command not '

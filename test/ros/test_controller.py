@@ -184,6 +184,28 @@ def test_bad_parameter_is_a_clear_config_error(ros_ctx, tmp_path):
         ControllerNode(context=ros_ctx, parameter_overrides=controller_params(tmp_path, R=-1.0))
 
 
+def test_unreadable_joint_state_bytes_are_dropped_and_the_next_state_counts(ros_ctx, tmp_path):
+    """The raw joint_states path: garbage is dropped (one warning), rclpy's bytes are read."""
+    from rclpy.serialization import serialize_message
+    node = ControllerNode(context=ros_ctx, parameter_overrides=controller_params(tmp_path))
+    try:
+        for junk in (b'', b'\x00\x01\x00\x00garbage', b'\x00\x07' + bytes(40), bytes(range(90))):
+            node._on_joint_states(junk)
+        assert node.latest() is None
+        msg = JointState()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = 12, 500_000_000
+        msg.name = ['qbmove1_shaft_joint', 'qbmove1_motor_1_joint', 'qbmove1_motor_2_joint']
+        msg.position, msg.velocity = [0.25, 0.5, 0.1], [1.5, 0.0, 0.0]
+        node._on_joint_states(serialize_message(msg))      # rclpy's serializer, not ours
+        s = node.latest()
+        assert s is not None and s.stamp == pytest.approx(12.5)
+        assert s.q.tolist() == [0.25] and s.qd.tolist() == [1.5]
+        assert s.motor_r.tolist() == pytest.approx([0.3])
+        assert s.motor_d.tolist() == pytest.approx([0.2])
+    finally:
+        node.destroy_node()
+
+
 def test_wrong_time_calls_fail_with_a_reason(harness):
     h = harness(driver=False, state_timeout=0.2)
     ok, msg = h.call('update')

@@ -258,6 +258,13 @@ def test_bad_commands_never_reach_the_motors(harness_factory):
         t1, t2 = h.motors('qbmove1')
         assert abs(t1 - 0.4) < 2e-3 and abs(t2 - 0.2) < 2e-3, \
             f'{label}: motors moved to {t1}, {t2}'
+    # bytes that are no JointState (a raw publisher): rejected as a whole, nothing applied
+    for junk in (b'\x00\x01\x00\x00' + bytes(3), b'\x00\x01' + bytes(range(60)), b'\xff' * 9):
+        before = h.driver.core.rejected_count
+        h.pub.publish(junk)
+        assert h.wait_for(lambda: h.driver.core.rejected_count > before, 3.0), junk
+        t1, t2 = h.motors('qbmove1')
+        assert abs(t1 - 0.4) < 2e-3 and abs(t2 - 0.2) < 2e-3, f'{junk!r}: motors moved'
     # a valid command still works afterwards
     h.send(*cmd('qbmove1', 0.1, 0.0), repeat=3)
     assert h.settle_motors('qbmove1', 0.1, 0.1)

@@ -28,7 +28,7 @@
 
 
 """
-JointStateEncoder: its bytes are the JointState they stand for, for every reader we meet.
+JointStateEncoder / JointStateDecoder: the bytes are the JointState they stand for.
 
 Checked on random messages (hypothesis) against rclpy's own deserializer (rmw_fastrtps, what a
 subscriber does with them) and rosbags' (what a bag reader does with a recording), and on a
@@ -40,11 +40,14 @@ import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.typesys import get_typestore, Stores
 from sensor_msgs.msg import JointState
-from soft_ilc_ros.driver.joint_state_cdr import CDR_LE_HEADER, JointStateEncoder
+from soft_ilc_ros.driver.joint_state_cdr import (CDR_LE_HEADER, JointStateDecoder,
+                                                 JointStateEncoder)
+from soft_ilc_ros.errors import CdrError
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 # ROS strings are C strings: no NUL inside
-text_st = st.text(st.characters(blacklist_characters='\x00'), max_size=12)
+text_st = st.text(st.characters(blacklist_categories=('Cs',), blacklist_characters='\x00'),
+                  max_size=12)      # ROS strings: UTF-8 C strings (no surrogates, no NUL)
 names_st = st.lists(text_st, max_size=8)
 floats_st = st.lists(st.floats(allow_nan=False, width=64), max_size=9)
 
@@ -99,3 +102,54 @@ def test_encode_ns_splits_the_stamp_and_takes_numpy_arrays():
     assert (m.header.stamp.sec, m.header.stamp.nanosec) == (5, 123)
     assert list(m.position) == [0.5, -1.25] and list(m.velocity) == [0.0, 0.0]
     assert list(m.effort) == [] and list(m.name) == ['j1', 'j2']
+
+
+@settings(max_examples=300, deadline=None)
+@given(names=names_st, frame=text_st, sec=st.integers(-2**31, 2**31 - 1),
+       nanosec=st.integers(0, 999_999_999), p=floats_st, v=floats_st, e=floats_st,
+       ours=st.booleans())
+def test_decoder_reads_ours_and_rclpys_bytes(names, frame, sec, nanosec, p, v, e, ours):
+    """Decode what the encoder or rclpy wrote (rclpy's padding bytes are uninitialized)."""
+    data = (JointStateEncoder(names, frame).encode(sec, nanosec, p, v, e) if ours
+            else serialize_message(message(names, frame, sec, nanosec, p, v, e)))
+    dec = JointStateDecoder()
+    for _ in range(2):                               # the second time from the cached names
+        m = dec.decode(data)
+        assert (m.sec, m.nanosec, m.frame_id, m.name) == (sec, nanosec, frame, list(names))
+        assert m.position.tolist() == list(p) and m.velocity.tolist() == list(v)
+        assert m.effort.tolist() == list(e)
+        assert m.stamp == pytest.approx(sec + 1e-9 * nanosec)
+
+
+def test_decoder_follows_changing_names_and_the_big_endian_order():
+    dec = JointStateDecoder()
+    a = dec.decode(JointStateEncoder(['a', 'b']).encode(1, 2, [1.0, 2.0]))
+    b = dec.decode(JointStateEncoder(['a', 'c']).encode(1, 2, [3.0, 4.0]))
+    assert a.name == ['a', 'b'] and b.name == ['a', 'c'] and b.position.tolist() == [3.0, 4.0]
+    # the same message in big-endian CDR (encapsulation 00 00), built by hand
+    import struct
+    be = (b'\x00\x00\x00\x00' + struct.pack('>iI', 7, 8) + struct.pack('>I', 1) + b'\x00'
+          + b'\x00' * 3 + struct.pack('>I', 1) + struct.pack('>I', 2) + b'x\x00' + b'\x00' * 2
+          + struct.pack('>I', 1) + struct.pack('>d', 0.25)         # payload offset 32: aligned
+          + struct.pack('>I', 0) + struct.pack('>I', 0))
+    m = dec.decode(be)
+    assert (m.sec, m.nanosec, m.name, m.position.tolist()) == (7, 8, ['x'], [0.25])
+    assert m.velocity.tolist() == [] and m.effort.tolist() == []
+
+
+@settings(max_examples=400, deadline=None)
+@given(data=st.binary(max_size=120), cut=st.integers(0, 200), flip=st.integers(0, 200))
+def test_bad_bytes_raise_cdr_error_only(data, cut, flip):
+    """Truncated, garbled or random bytes: CdrError (what was expected, what came) only."""
+    good = bytearray(JointStateEncoder(['qbmove1_shaft_joint', 'j2'], 'f').encode(
+        3, 4, [0.5, 1.5], [0.1, 0.2], [1.0]))
+    samples = [data, bytes(good[:cut % (len(good) + 1)])]
+    if flip < len(good):
+        good[flip] ^= 0xFF
+        samples.append(bytes(good))
+    for sample in samples:
+        try:
+            JointStateDecoder().decode(sample)
+        except CdrError as exc:
+            text = str(exc)
+            assert text.startswith('JointState CDR') and 'expected' in text and 'got' in text
